@@ -45,6 +45,8 @@ test)
   ;;
 bench)
   shift
+  # the peers the IK benchmark compares against (mink, pink, daqp), installed on first use
+  "$VENV/bin/python" -c "import mink, pink" 2>/dev/null || "$VENV/bin/python" -m pip install --quiet -e ".[test,peers]"
   for script in benchmarks/bench_*.py; do "$VENV/bin/python" "$script" "$@"; done
   ;;
 *)

@@ -5,10 +5,13 @@
 
 Each solver drives the Jaco2 grasp site from the same random start to the same random reachable target
 (the pose of another random configuration) at dt = 0.02 s, with joint limits. The gains are matched:
-bcijax's k = 2 /s corrects 4% of the error per step, and mink's and pink's task gain is set to 0.04
-(the fraction of the error corrected per step). Reported: the share of runs that converge (position
-< 0.1 mm and orientation error < 1e-3 within ``--steps``), the median steps to converge, the worst
-joint-limit violation, and the median time per step (one configuration, one call).
+mink's and pink's task gain 0.04 corrects 4% of the SE(3) log error (position, and rotation angle
+times axis) per step, which is bcijax's k_pos = 2 /s on the position. bcijax's orientation error is
+the quaternion vector ``sin(theta/2) * axis``, half the rotation vector for small angles, so the
+matching orientation gain is k_ori = 4 /s. Reported: the share of runs that converge (position
+< 0.1 mm and rotation angle < 1e-3 rad within ``--steps``), the median steps to converge, the worst
+joint-limit violation, and the median time per step (one configuration, one call from NumPy, JAX's
+asynchronous dispatch off as in a real-time loop).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from bcijax.ik import srmtp
 from bcijax.robots import arm_limits, load_model, model_path
 
 jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_cpu_enable_async_dispatch", False)
 DT, GAIN = 0.02, 2.0
 POS_TOL, ORI_TOL = 1e-4, 1e-3
 
@@ -86,16 +90,16 @@ def drive(name, mj, starts, goals, limits, steps, make_stepper) -> dict:
     }
 
 
-def run_bcijax(mj, starts, goals, limits, steps, law="srmtp"):
-    model = srmtp.ik_model(mj, "grasp", law=law)
-    params = srmtp.ik_params(k_pos=GAIN, k_ori=GAIN, dt_s=DT, table_z_m=-10.0, dtype=jnp.float64)
+def run_bcijax(mj, starts, goals, limits, steps, law="srmtp", solver="svd"):
+    model = srmtp.ik_model(mj, "grasp", law=law, table=False, solver=solver)
+    params = srmtp.ik_params(k_pos=GAIN, k_ori=2 * GAIN, dt_s=DT, dtype=jnp.float64)
     step = jax.jit(lambda q, pt, Rt: srmtp.step(model, params, q, pt, Rt).qdot)
 
     def make(q0, qg, p_t, R_t):
         jax.block_until_ready(step(q0, p_t, R_t))
         return lambda q: q + np.asarray(step(q, p_t, R_t)) * DT  # NumPy in, NumPy out, as for the peers
 
-    return drive(f"bcijax ({law}, set-based limits)", mj, starts, goals, limits, steps, make)
+    return drive(f"bcijax ({law} law, {solver})", mj, starts, goals, limits, steps, make)
 
 
 def run_mink(mj, starts, goals, limits, steps):
@@ -151,12 +155,16 @@ def run_pink(mj, starts, goals, limits, steps):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--runs", type=int, default=20)
+    parser.add_argument("--runs", type=int, default=50)
     parser.add_argument("--steps", type=int, default=1500)
     args = parser.parse_args()
     mj = load_model("jaco2")
     starts, goals, limits = pairs(mj, args.runs)
-    rows = [run_bcijax(mj, starts, goals, limits, args.steps, law) for law in ("srmtp", "recursive")]
+    rows = [
+        run_bcijax(mj, starts, goals, limits, args.steps, law, solver)
+        for law in ("srmtp", "recursive")
+        for solver in ("svd", "cholesky")
+    ]
     for runner in (run_mink, run_pink):
         try:
             rows.append(runner(mj, starts, goals, limits, args.steps))

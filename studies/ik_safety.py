@@ -30,7 +30,7 @@ TOLERANCE = 2e-3  # m or rad: the stated bound on any violation
 
 def _setup():
     mj = load_model("jaco2_table")
-    model = srmtp.ik_model(mj, "grasp", ("link6",))
+    model = srmtp.ik_model(mj, "grasp", ("link6",), solver="cholesky")
     params = srmtp.ik_params(table_z_m=0.0, table_clearance_m=0.05)
     return mj, model, params
 

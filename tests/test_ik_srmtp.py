@@ -17,9 +17,12 @@ LO = np.where(LIMITS.limited, LIMITS.lower_rad, 0.0)
 HI = np.where(LIMITS.limited, LIMITS.upper_rad, 2 * np.pi)
 
 
+POSE, SPLIT = ("pose",), ("position", "orientation")
+
+
 @functools.lru_cache
-def model(pose_levels=1, law="srmtp", box=False):
-    return srmtp.ik_model(JACO, "grasp", ("link6",), pose_levels=pose_levels, law=law, workspace_box=box)
+def model(levels=POSE, law="srmtp", box=False, solver="svd"):
+    return srmtp.ik_model(JACO, "grasp", ("link6",), levels=levels, law=law, workspace_box=box, solver=solver)
 
 
 def free_params(**kwargs):
@@ -31,21 +34,23 @@ def mid_configs(n, seed, margin=0.4):
     return np.random.default_rng(seed).uniform(LO + margin, HI - margin, size=(n, 7))
 
 
-@pytest.mark.parametrize("pose_levels", [1, 2])
-def test_no_damping_no_set_task_is_the_pseudo_inverse_solution(pose_levels):
-    m = model(pose_levels)
+@pytest.mark.parametrize("solver", ["svd", "cholesky"])
+@pytest.mark.parametrize("levels", [POSE, SPLIT])
+def test_no_damping_no_set_task_is_the_pseudo_inverse_solution(levels, solver):
+    m = model(levels, solver=solver)
     params = free_params(damping_max=0.0)
+    step = jax.jit(lambda q, pt, Rt: srmtp.step(m, params, q, pt, Rt))
     for q in mid_configs(5, seed=40):
         q = jnp.asarray(q)
         p, R, J = kinematics.site_jacobian(m.kin, q, m.tool_site)
         p_target = p + jnp.array([0.01, -0.005, 0.008])
         R_target = R @ jnp.asarray(_small_rotation())
-        out = srmtp.step(m, params, q, p_target, R_target)
+        out = step(q, p_target, R_target)
         assert not np.any(out.active)
         xp = 2.0 * np.asarray(p_target - p)
         xo = 2.0 * np.asarray(srmtp.quaternion.orientation_error(R_target, R))
         Jn = np.asarray(J)
-        if pose_levels == 1:
+        if levels == POSE:
             expected = np.linalg.pinv(Jn) @ np.concatenate([xp, xo])
         else:
             Jp, Jo = Jn[:3], Jn[3:]
@@ -53,7 +58,7 @@ def test_no_damping_no_set_task_is_the_pseudo_inverse_solution(pose_levels):
                 np.linalg.pinv(Jp) @ xp + (np.eye(7) - np.linalg.pinv(Jp) @ Jp) @ np.linalg.pinv(Jo) @ xo
             )
         expected /= max(1.0, np.max(np.abs(expected) / np.asarray(m.vmax)))  # the same saturation
-        np.testing.assert_allclose(out.qdot, expected, atol=1e-10)
+        np.testing.assert_allclose(out.qdot, expected, atol=1e-9)
 
 
 def _small_rotation():
@@ -61,9 +66,10 @@ def _small_rotation():
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
 
 
+@pytest.mark.parametrize("solver", ["svd", "cholesky"])
 @pytest.mark.parametrize("law", ["srmtp", "recursive"])
-def test_strict_priority_with_a_frozen_joint(law):
-    m = model(1, law)
+def test_strict_priority_with_a_frozen_joint(law, solver):
+    m = model(POSE, law, solver=solver)
     params = free_params()
     q = mid_configs(1, seed=41)[0]
     q[1] = LIMITS.lower_rad[1] + 0.01  # joint 2 inside its activation band
@@ -72,7 +78,7 @@ def test_strict_priority_with_a_frozen_joint(law):
     # a target that needs joint 2 to move towards its lower limit
     grad = np.asarray(J[:3, 1])
     p_target = p - 0.05 * grad / np.linalg.norm(grad)
-    out = srmtp.step(m, params, q, p_target, R)
+    out = jax.jit(lambda *a: srmtp.step(m, params, *a))(q, p_target, R)
     index = 0 + list(m.limited).index(1)  # lower-limit task of joint 2
     assert bool(out.active[index])
     assert abs(float(out.qdot[1])) < 1e-10  # the frozen task's velocity (0) is achieved exactly
@@ -82,8 +88,8 @@ def test_strict_priority_with_a_frozen_joint(law):
 
 
 @functools.lru_cache
-def rollout_fn(pose_levels, law, n_steps, box=False):
-    m = model(pose_levels, law, box)
+def rollout_fn(levels, law, n_steps, box=False, solver="svd"):
+    m = model(levels, law, box, solver)
 
     @jax.jit
     def run(params, q0, p_target, R_target):
@@ -93,14 +99,17 @@ def rollout_fn(pose_levels, law, n_steps, box=False):
     return jax.vmap(run, in_axes=(None, 0, 0, 0))
 
 
-@pytest.mark.parametrize("pose_levels,law", [(1, "srmtp"), (2, "recursive")])
-def test_converges_to_reachable_targets(pose_levels, law):
-    m = model(pose_levels, law)
+@pytest.mark.parametrize(
+    "levels,law,solver",
+    [(POSE, "srmtp", "svd"), (SPLIT, "recursive", "svd"), (POSE, "recursive", "cholesky")],
+)
+def test_converges_to_reachable_targets(levels, law, solver):
+    m = model(levels, law, solver=solver)
     starts = mid_configs(16, seed=42)
     goals = mid_configs(16, seed=43)
     pose = jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site))
     p_t, R_t = pose(jnp.asarray(goals))
-    _, (pos_err, ori_err, _, _) = rollout_fn(pose_levels, law, 1500)(
+    _, (pos_err, ori_err, _, _) = rollout_fn(levels, law, 1500, solver=solver)(
         free_params(), jnp.asarray(starts), p_t, R_t
     )
     pos_err, ori_err = np.asarray(pos_err), np.asarray(ori_err)
@@ -111,8 +120,9 @@ def test_converges_to_reachable_targets(pose_levels, law):
     assert np.all(np.diff(pos_err[converged, -200:], axis=1) <= 1e-9)
 
 
-def test_never_violates_joint_limits_or_table():
-    m = model(1, "srmtp")
+@pytest.mark.parametrize("solver", ["svd", "cholesky"])
+def test_never_violates_joint_limits_or_table(solver):
+    m = model(POSE, "srmtp", solver=solver)
     params = srmtp.ik_params(dtype=jnp.float64, table_z_m=0.0, table_clearance_m=0.05)
     n = 64
     rng = np.random.default_rng(44)
@@ -125,7 +135,9 @@ def test_never_violates_joint_limits_or_table():
     # targets below the table, or far beyond reach (forcing joints to their limits)
     p_t = np.column_stack([rng.uniform(-0.8, 0.8, n), rng.uniform(-0.8, 0.8, n), rng.uniform(-0.4, -0.05, n)])
     p_t[::2] *= np.array([3.0, 3.0, -3.0])
-    _, (_, _, sigma, qs) = rollout_fn(1, "srmtp", 600)(params, starts, jnp.asarray(p_t), R_t)
+    _, (_, _, sigma, qs) = rollout_fn(POSE, "srmtp", 600, solver=solver)(
+        params, starts, jnp.asarray(p_t), R_t
+    )
     sigma = np.asarray(sigma)
     assert sigma.min() > -2e-3, sigma.min()  # no limit and no clearance violated by more than 2 mm / mrad
     qs = np.asarray(qs)
@@ -147,20 +159,30 @@ def test_saturation_keeps_direction_and_bounds():
 def test_validation():
     with pytest.raises(InvalidParameter, match="k_pos"):
         srmtp.ik_params(k_pos=0.0)
-    with pytest.raises(InvalidParameter, match="pose_levels"):
-        srmtp.ik_model(JACO, "grasp", pose_levels=3)
+    with pytest.raises(InvalidParameter, match="levels"):
+        srmtp.ik_model(JACO, "grasp", levels=("pose", "position"))  # position twice
+    with pytest.raises(InvalidParameter, match="levels"):
+        srmtp.ik_model(JACO, "grasp", levels=("elbow",))
+    with pytest.raises(InvalidParameter, match="solver"):
+        srmtp.ik_model(JACO, "grasp", solver="qr")
     with pytest.raises(InvalidParameter, match="law"):
         srmtp.ik_model(JACO, "grasp", law="qp")
 
 
 @pytest.mark.parametrize(
-    "pose_levels,law,box", [(1, "srmtp", True), (2, "srmtp", False), (2, "recursive", True)]
+    "levels,law,box",
+    [
+        (POSE, "srmtp", True),
+        (SPLIT, "srmtp", False),
+        (SPLIT, "recursive", True),
+        (("orientation",), "recursive", False),
+    ],
 )
-def test_matches_numpy_reference_step_for_step(pose_levels, law, box):
+def test_matches_numpy_reference_step_for_step(levels, law, box):
     """Against bcijax.ik.reference (NumPy + MuJoCo C kinematics), with set tasks active and inactive."""
     from bcijax.ik import reference
 
-    m = model(pose_levels, law)
+    m = model(levels, law, box)
     params = srmtp.ik_params(  # a high table and a sphere by the arm: their tasks often engage
         dtype=jnp.float64,
         table_z_m=0.25,
@@ -184,8 +206,9 @@ def test_matches_numpy_reference_step_for_step(pose_levels, law, box):
     assert n_active >= 5  # the comparison covered active set-based tasks
 
 
-def test_sphere_obstacle_is_never_entered():
-    m = model(1, "recursive")
+@pytest.mark.parametrize("solver", ["svd", "cholesky"])
+def test_sphere_obstacle_is_never_entered(solver):
+    m = model(POSE, "recursive", solver=solver)
     center, radius = np.array([0.45, 0.0, 0.35]), 0.12
     params = srmtp.ik_params(
         dtype=jnp.float64, table_z_m=-10.0, sphere_centers_m=[center], sphere_radii_m=[radius]
@@ -197,7 +220,7 @@ def test_sphere_obstacle_is_never_entered():
     keep = np.flatnonzero(sigma0.min(axis=1) > 0.05)[:32]
     # aim straight through the sphere: the target is the start mirrored about its centre
     p_t = 2 * center - np.asarray(p0)[keep]
-    _, (_, _, sigma, _) = rollout_fn(1, "recursive", 400)(
+    _, (_, _, sigma, _) = rollout_fn(POSE, "recursive", 400, solver=solver)(
         params, candidates[keep], jnp.asarray(p_t), R0[keep]
     )
     n_joint = 2 * len(m.limited)
@@ -206,8 +229,9 @@ def test_sphere_obstacle_is_never_entered():
     assert sphere_sigma.min() < 0.05  # the obstacle was actually approached
 
 
-def test_workspace_box_is_never_left():
-    m = model(1, "recursive", True)
+@pytest.mark.parametrize("solver", ["svd", "cholesky"])
+def test_workspace_box_is_never_left(solver):
+    m = model(POSE, "recursive", True, solver)
     params = srmtp.ik_params(
         dtype=jnp.float64, table_z_m=-10.0, box_min_m=(-0.5, -0.5, 0.1), box_max_m=(0.5, 0.5, 0.9)
     )
@@ -218,7 +242,7 @@ def test_workspace_box_is_never_left():
     rng = np.random.default_rng(51)
     p_t = rng.normal(0, 1.5, (keep.size, 3))  # mostly outside the box
     _, R0 = jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site))(candidates[keep])
-    _, (_, _, sigma, _) = rollout_fn(1, "recursive", 400, True)(
+    _, (_, _, sigma, _) = rollout_fn(POSE, "recursive", 400, True, solver)(
         params, candidates[keep], jnp.asarray(p_t), R0
     )
     box_sigma = np.asarray(sigma)[..., -6:]

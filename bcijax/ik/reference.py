@@ -83,9 +83,10 @@ def step(
     centers = np.asarray(params.sphere_centers_m, np.float64)
     radii = np.asarray(params.sphere_radii_m, np.float64)
     for point, jac in points:
-        sigma.append(point[2] - clearance)
-        G.append(jac[2].copy())
-        thresholds.append(p["table_activation_m"])
+        if model.table:
+            sigma.append(point[2] - clearance)
+            G.append(jac[2].copy())
+            thresholds.append(p["table_activation_m"])
         for c, r in zip(centers, radii, strict=True):
             d = point - c
             dist = float(np.linalg.norm(d))
@@ -106,10 +107,9 @@ def step(
 
     xdot_p = p["k_pos"] * (p_target - pos)
     xdot_o = p["k_ori"] * orientation_error(R_target, R)
-    if model.pose_levels == 1:
-        levels = [(J, np.concatenate([xdot_p, xdot_o]))]
-    else:
-        levels = [(J[:3], xdot_p), (J[3:], xdot_o)]
+    rows = {"pose": slice(0, 6), "position": slice(0, 3), "orientation": slice(3, 6)}
+    xdot = np.concatenate([xdot_p, xdot_o])
+    levels = [(J[rows[name]], xdot[rows[name]]) for name in model.levels]
 
     def solve(active):
         A = G * active[:, None]

@@ -8,9 +8,9 @@ every field of :class:`IKParams`.
 **Hierarchy** (strict priorities, highest first)::
 
     level 0: the active set-based tasks (joint limits, distances)       A qdot = xdot_A
-    level 1: the end-effector pose (6), or (``pose_levels=2``)
-             position (3), then orientation (3)                         J_p qdot = k_p (p_d - p)
-                                                                        J_o qdot = k_o e_o(R_d, R)
+    then the equality tasks ``IKModel.levels``, by default the pose     J qdot = [k_p (p_d - p);
+             as one level (6 rows); or e.g. position (3), then                    k_o e_o(R_d, R)]
+             orientation (3): ``levels=("position", "orientation")``
     SRMTP (default, Moe et al. 2016 / Antonelli):  qdot = A^# xdot_A + sum_k N_{k-1} J_k^# xdot_k
     recursive (``law="recursive"``, Siciliano-Slotine):
         qdot_k = qdot_{k-1} + (J_k N_{k-1})^# (xdot_k - J_k qdot_{k-1})
@@ -46,10 +46,12 @@ between tasks that become active in the same pass.
 **Saturation.** The result is scaled as a whole (direction kept) so that ``|qdot_i| <= vmax_i``;
 scaling does not change the sign of any task velocity, so admissibility is kept.
 
-This is the reference form: it uses SVDs (skipped for the set-based level while only joint-limit
-tasks are active) and is written for clarity. ``bcijax.ik.reference`` reimplements it in NumPy, and
-``benchmarks/compare_ik.py`` compares it with mink and pink. The batched fast path is still open
-(``docs/ik.md``).
+This is the reference form (``solver="svd"``): it uses SVDs (skipped for the set-based level while
+only joint-limit tasks are active) and is written for clarity. ``bcijax.ik.reference`` reimplements
+it in NumPy. ``solver="cholesky"`` selects :mod:`bcijax.ik.fast`: the same algorithm with Gram
+solves, uniform damping and batch-last shapes, equal to this form wherever no singular value is below
+``damping_eps``. ``benchmarks/bench_ik.py`` and ``benchmarks/compare_ik.py`` compare both with mink
+and pink (``docs/ik.md``).
 """
 
 from __future__ import annotations
@@ -164,31 +166,55 @@ class IKModel:
     lower: tuple[float, ...]  # rad, lower limits of those joints
     upper: tuple[float, ...]  # rad, upper limits of those joints
     vmax: tuple[float, ...]  # rad/s, velocity limit of every joint
-    pose_levels: int = 1  # 1: position and orientation in one level (6 rows); 2: position above orientation
+    levels: tuple[str, ...] = ("pose",)  # equality tasks below the set-based ones, highest first (LEVELS)
     law: str = "srmtp"  # "srmtp" (Moe et al.) or "recursive" (Siciliano-Slotine), see the module docstring
     workspace_box: bool = False  # keep the tool inside params.box_min_m .. box_max_m (6 more set tasks)
+    table: bool = True  # keep the tool and the guarded bodies above the table plane (set tasks)
+    solver: str = "svd"  # "svd" (this module, the reference) or "cholesky" (bcijax.ik.fast, batched)
 
     def n_set(self, n_obs: int = 0) -> int:
-        """Number of set-based tasks: two per limited joint, then per guarded point one table task and
-        ``n_obs`` sphere tasks."""
-        return 2 * len(self.limited) + (1 + len(self.guarded_bodies)) * (1 + n_obs)
+        """Number of set-based tasks: two per limited joint, then per guarded point one table task (if
+        ``table``) and ``n_obs`` sphere tasks, then six box faces (if ``workspace_box``)."""
+        per_point = int(self.table) + n_obs
+        return 2 * len(self.limited) + (1 + len(self.guarded_bodies)) * per_point + 6 * self.workspace_box
+
+
+LEVELS = {"pose": slice(0, 6), "position": slice(0, 3), "orientation": slice(3, 6)}  # rows of [J_p; J_o]
+
+
+def check_levels(levels) -> tuple[str, ...]:
+    """Validated equality-task hierarchy: names from :data:`LEVELS`, each pose row in at most one level."""
+    levels = tuple(levels)
+    if not levels or any(name not in LEVELS for name in levels):
+        raise InvalidParameter("levels", levels, f"must be a non-empty sequence of {sorted(LEVELS)}")
+    rows = [r for name in levels for r in range(6)[LEVELS[name]]]
+    if len(rows) != len(set(rows)):
+        raise InvalidParameter("levels", levels, "must not repeat a task ('pose' already holds both halves)")
+    return levels
 
 
 def ik_model(
     model,
     tool_site: str,
     guarded_bodies: tuple[str, ...] = (),
-    pose_levels: int = 1,
+    levels: tuple[str, ...] = ("pose",),
     law: str = "srmtp",
     workspace_box: bool = False,
+    table: bool = True,
+    solver: str = "svd",
 ) -> IKModel:
-    """:class:`IKModel` of a MuJoCo model: limits read from it, the tool site and guarded bodies by name."""
-    if pose_levels not in (1, 2):
-        raise InvalidParameter(
-            "pose_levels", pose_levels, "must be 1 (one 6-D pose task) or 2 (position, then orientation)"
-        )
+    """:class:`IKModel` of a MuJoCo model: limits read from it, the tool site and guarded bodies by name.
+
+    The hierarchy is composed here: the set-based tasks (joint limits always; the table plane if
+    ``table``; spheres as given by the parameters; the box faces if ``workspace_box``) on top, then the
+    equality tasks ``levels`` in priority order, e.g. ``("pose",)``, ``("position", "orientation")``,
+    ``("orientation", "position")`` or ``("position",)`` (orientation left free).
+    """
+    levels = check_levels(levels)
     if law not in ("srmtp", "recursive"):
         raise InvalidParameter("law", law, "must be 'srmtp' or 'recursive'")
+    if solver not in ("svd", "cholesky"):
+        raise InvalidParameter("solver", solver, "must be 'svd' (reference) or 'cholesky' (fast path)")
     kin = kinematics.from_model(model)
     limits = arm_limits(model)
     limited = tuple(int(i) for i in np.flatnonzero(limits.limited))
@@ -200,9 +226,11 @@ def ik_model(
         lower=tuple(float(limits.lower_rad[i]) for i in limited),
         upper=tuple(float(limits.upper_rad[i]) for i in limited),
         vmax=tuple(float(v) for v in limits.velocity_rad_s),
-        pose_levels=pose_levels,
+        levels=levels,
         law=law,
         workspace_box=bool(workspace_box),
+        table=bool(table),
+        solver=solver,
     )
 
 
@@ -258,16 +286,22 @@ def set_tasks(
 
     Joint limits (lower then upper, for each limited joint, minus ``joint_margin_rad``); then, for each
     guarded point (the tool, then ``guarded_bodies``): its height above the table plus clearance, and
-    its distance to each sphere's surface (``|p - c| - r``).
+    its distance to each sphere's surface (``|p - c| - r``); then the box faces.
+
+    ``q`` may carry trailing batch axes, (nv, ...), as in :mod:`bcijax.ik.kinematics`; the outputs
+    then have them too: ``sigma`` (n_set, ...), ``G`` (n_set, nv, ...). With batch axes the obstacle
+    and box parameters are shared by the batch (vmap for per-arm obstacles).
     """
     nv = model.kin.nv
+    batch = q.shape[1:]
+    expand = (slice(None),) + (None,) * len(batch)  # (k,) -> (k, 1, ...): broadcast over the batch
     eye = jnp.eye(nv, dtype=q.dtype)
     idx = np.array(model.limited, dtype=np.int32)
-    lower = jnp.asarray(model.lower, q.dtype) + params.joint_margin_rad
-    upper = jnp.asarray(model.upper, q.dtype) - params.joint_margin_rad
+    lower = jnp.asarray(model.lower, q.dtype)[expand] + params.joint_margin_rad
+    upper = jnp.asarray(model.upper, q.dtype)[expand] - params.joint_margin_rad
+    unit = jnp.broadcast_to(eye[idx][(...,) + (None,) * len(batch)], (idx.size, nv, *batch))
     sigma = [q[idx] - lower, upper - q[idx]]
-    G = [eye[idx], -eye[idx]]
-    thresholds = [jnp.full(2 * idx.size, params.joint_activation_rad, q.dtype)]
+    G = [unit, -unit]
     if tool is None:  # (tool position, tool position Jacobian), when the caller has not computed them
         p_tool, _, J_tool = kinematics.site_jacobian(model.kin, q, model.tool_site)
         tool = (p_tool, J_tool[:3])
@@ -277,23 +311,26 @@ def set_tasks(
         points.append((p_b, J_b[:3]))
     clearance = params.table_z_m + params.table_clearance_m
     n_obs = params.sphere_radii_m.shape[-1]
+    thresholds = [jnp.broadcast_to(params.joint_activation_rad, (2 * idx.size, *batch))]
     for p, Jp in points:
-        sigma.append((p[2] - clearance)[None])
-        G.append(Jp[2][None])
-        thresholds.append(params.table_activation_m[None])
+        if model.table:
+            sigma.append((p[2] - clearance)[None])
+            G.append(Jp[2][None])
+            thresholds.append(jnp.broadcast_to(params.table_activation_m, (1, *batch)))
         if n_obs:
-            d = p[None, :] - params.sphere_centers_m  # (n_obs, 3)
-            dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
+            centers = params.sphere_centers_m[(...,) + (None,) * len(batch)]  # (n_obs, 3, 1, ...)
+            d = p[None] - centers  # (n_obs, 3, ...)
+            dist = jnp.sqrt(jnp.sum(d * d, axis=1))
             safe = jnp.where(dist > 1e-9, dist, 1.0)
             normal = jnp.where(dist[:, None] > 1e-9, d / safe[:, None], 0.0)
-            sigma.append(dist - params.sphere_radii_m)
-            G.append(normal @ Jp)
-            thresholds.append(jnp.broadcast_to(params.sphere_activation_m, (n_obs,)))
+            sigma.append(dist - params.sphere_radii_m[expand])
+            G.append(jnp.sum(normal[:, :, None] * Jp[None], axis=1))
+            thresholds.append(jnp.broadcast_to(params.sphere_activation_m, (n_obs, *batch)))
     if model.workspace_box:  # the tool's faces of the box: p - box_min >= 0, box_max - p >= 0
         p_tool, J_tool = points[0]
-        sigma += [p_tool - params.box_min_m, params.box_max_m - p_tool]
+        sigma += [p_tool - params.box_min_m[expand], params.box_max_m[expand] - p_tool]
         G += [J_tool, -J_tool]
-        thresholds.append(jnp.broadcast_to(params.box_activation_m, (6,)))
+        thresholds.append(jnp.broadcast_to(params.box_activation_m, (6, *batch)))
     return SetTasks(jnp.concatenate(sigma), jnp.concatenate(G), jnp.concatenate(thresholds))
 
 
@@ -353,16 +390,18 @@ def step(
     model: IKModel, params: IKParams, q: jax.Array, p_target: jax.Array, R_target: jax.Array
 ) -> IKOutput:
     """Joint velocities moving the tool towards ``(p_target, R_target)`` (world frame) under the set tasks."""
+    if model.solver == "cholesky":
+        from bcijax.ik import fast  # the batched fast path (it imports this module)
+
+        return fast.step(model, params, q, p_target, R_target)
     p, R, J = kinematics.site_jacobian(model.kin, q, model.tool_site)
-    J_p, J_o = J[:3], J[3:]
+    J_p = J[:3]
     xdot_p = params.k_pos * (p_target - p)
     e_o = quaternion.orientation_error(R_target, R)
     xdot_o = params.k_ori * e_o
     tasks = set_tasks(model, params, q, tool=(p, J_p))
-    if model.pose_levels == 1:
-        levels = [(J, jnp.concatenate([xdot_p, xdot_o]))]
-    else:
-        levels = [(J_p, xdot_p), (J_o, xdot_o)]
+    xdot = jnp.concatenate([xdot_p, xdot_o])
+    levels = [(J[LEVELS[name]], xdot[LEVELS[name]]) for name in model.levels]
 
     if model.law == "srmtp":  # J_k^# does not depend on the mode: once per step
         level_pinvs = [

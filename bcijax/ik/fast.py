@@ -1,0 +1,251 @@
+"""The batched fast path of the set-based IK: the algorithm of :mod:`bcijax.ik.srmtp` without SVDs.
+
+Select it with ``ik_model(..., solver="cholesky")``; :func:`bcijax.ik.srmtp.step` then calls
+:func:`step` here. The hierarchy, the laws, the set-based tasks, the mode selection and the saturation
+are those of :mod:`bcijax.ik.srmtp`; only the linear algebra differs:
+
+- **Joint-limit tasks select columns.** An active joint-limit row is a signed unit vector, so the
+  set-based level fixes that joint's velocity and its null-space projector is the diagonal
+  ``D = diag(free joints)``. Active Cartesian set-based rows ``C`` (table, spheres, box) act on the free
+  joints through ``C D``, pseudo-inverted through their small Gram matrix (inactive rows padded out).
+- **Every pseudo-inverse is a Gram solve.** ``M^# = M^T (M M^T + lambda^2 I)^{-1}``, with an unrolled
+  Cholesky factorisation of the (at most 6x6) Gram matrix; the projector below a level is
+  ``N <- N - M^T (M M^T)^{-1} M`` with ``M = J_k N`` (exact up to a floor, see below).
+- **Damping is uniform, set by the smallest singular value.** ``lambda^2 = damping_max^2 (1 -
+  (s_min / eps)^2)`` if ``s_min < eps``, else 0 (the Nakamura-Hanafusa / Maciejewski-Klein rule),
+  applied to every direction. ``s_min^2`` is the Rayleigh quotient after three steps of inverse
+  iteration on the Gram matrix, an upper bound of the true value. Hence, wherever every singular
+  value is at least ``eps``, no damping is applied and the result equals the SVD reference; below
+  ``eps`` the reference damps only the small singular values, this path damps all of them by the same
+  (slightly smaller) amount.
+- **Floor.** Every Gram matrix gets ``rank_tol^2 + u * trace`` added to its diagonal (``u`` the unit
+  roundoff of the dtype) so that the factorisation never fails; in float64 this changes nothing
+  measurable, in float32 it treats singular values below about ``3e-4 * |M|`` as zero.
+
+**Shapes.** Like :mod:`bcijax.ik.kinematics`, everything may carry trailing batch axes: ``q`` (nv, ...),
+``p_target`` (3, ...), ``R_target`` (3, 3, ...); the scalar parameters may be scalars or arrays of the
+batch shape. Every matrix product is a broadcast multiply and sum, so XLA fuses a whole step over the
+batch instead of calling a small LAPACK or GEMM kernel per arm; :func:`step` is also vmappable (vmap
+for per-arm obstacle sets).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bcijax.ik import kinematics, quaternion
+from bcijax.ik.srmtp import LEVELS, IKModel, IKOutput, IKParams, SetTasks, set_tasks
+
+INVERSE_ITERATIONS = 3
+
+
+def _start(m: int) -> np.ndarray:
+    """Fixed start vector of the inverse iteration: cosines at golden-angle steps (no symmetry)."""
+    return np.cos(0.5 + 2.39996 * np.arange(m))
+
+
+# Products over the leading (structure) axes, written as unrolled sums of broadcast products: XLA:CPU
+# fuses them into the surrounding elementwise work, where a reduction over a middle axis does not.
+
+
+def _mm(A, B):  # (i, j, ...) (j, k, ...) -> (i, k, ...)
+    return sum(A[:, j, None] * B[None, j] for j in range(A.shape[1]))
+
+
+def _mv(A, x):  # (i, j, ...) (j, ...) -> (i, ...)
+    return sum(A[:, j] * x[j] for j in range(A.shape[1]))
+
+
+def _tmv(A, x):  # A^T x: (i, j, ...) (i, ...) -> (j, ...)
+    return sum(A[i] * x[i] for i in range(A.shape[0]))
+
+
+def _gram(M):  # M M^T: (i, k, ...) -> (i, j, ...)
+    return sum(M[:, None, k] * M[None, :, k] for k in range(M.shape[1]))
+
+
+def _tmm(A, B):  # A^T B: (k, i, ...) (k, j, ...) -> (i, j, ...)
+    return sum(A[k][:, None] * B[k][None] for k in range(A.shape[0]))
+
+
+def _eye(m: int, S: jax.Array) -> jax.Array:
+    """The (m, m) identity with axes to broadcast against the batch axes of the matrix ``S`` (m', m', ...)."""
+    return jnp.eye(m, dtype=S.dtype)[(...,) + (None,) * (S.ndim - 2)]
+
+
+def cholesky(S: jax.Array) -> list[jax.Array]:
+    """Columns of the lower Cholesky factor of the SPD matrix ``S`` (m, m, ...): ``L[:, j]`` for each j.
+
+    Column-oriented (left-looking) and unrolled: each column is one vector expression over (m, ...),
+    so a factorisation is a handful of fused kernels rather than one per entry.
+    """
+    m = S.shape[0]
+    below = np.arange(m)[(...,) + (None,) * (S.ndim - 2)]  # row index, broadcast over the batch
+    columns: list[jax.Array] = []
+    for j in range(m):
+        v = S[:, j] - sum(c * c[j] for c in columns)
+        d = jnp.sqrt(jnp.maximum(v[j], jnp.finfo(S.dtype).tiny))
+        columns.append(jnp.where(below >= j, v / d, 0.0))
+    return columns
+
+
+def cho_solve(L: list[jax.Array], b: jax.Array) -> jax.Array:
+    """``S^{-1} b`` from :func:`cholesky`'s columns; ``b`` is (m, ...) or (m, k, ...) (many right sides)."""
+    m = len(L)
+    extra = (slice(None),) + (None,) * (b.ndim - L[0].ndim)  # L's columns against b's extra axes
+    cols = [c[extra] for c in L]
+    r, y = b, []
+    for j in range(m):  # forward: L y = b, column by column
+        y.append(r[j] / cols[j][j])
+        r = r - cols[j] * y[j]
+    x: list = [None] * m
+    for i in reversed(range(m)):  # backward: L^T x = y, row i of L^T is column i of L
+        x[i] = (y[i] - sum(cols[i][k] * x[k] for k in range(i + 1, m))) / cols[i][i]
+    return jnp.stack(x)
+
+
+def _floor(S: jax.Array, params: IKParams) -> jax.Array:
+    trace = sum(S[i, i] for i in range(S.shape[0]))
+    return params.rank_tol**2 + jnp.finfo(S.dtype).eps * trace
+
+
+def _inverse_iteration(S: jax.Array, L: list[jax.Array]) -> jax.Array:
+    """Rayleigh quotient of ``S`` after :data:`INVERSE_ITERATIONS` steps with the factor ``L`` of ``S``."""
+    m = S.shape[0]
+    v = jnp.broadcast_to(jnp.asarray(_start(m), S.dtype)[(...,) + (None,) * (S.ndim - 2)], S.shape[1:])
+    for _ in range(INVERSE_ITERATIONS):
+        v = cho_solve(L, v)
+        v = v / jnp.sqrt(jnp.sum(v * v, axis=0))
+    return jnp.sum(v * _mv(S, v), axis=0)
+
+
+def smallest_eigenvalue(S: jax.Array, params: IKParams) -> jax.Array:
+    """Upper bound of the smallest eigenvalue of the PSD matrix ``S`` (m, m, ...), by inverse iteration.
+
+    The Rayleigh quotient after :data:`INVERSE_ITERATIONS` steps from a fixed start vector; it is never
+    below the true value and converges fastest exactly when the eigenvalue is small and isolated
+    (near a singularity).
+    """
+    return _inverse_iteration(S, cholesky(S + _floor(S, params) * _eye(S.shape[0], S)))
+
+
+def damped_solve(S: jax.Array, b: jax.Array, params: IKParams) -> jax.Array:
+    """``(S + lambda^2 I)^{-1} b`` with the uniform damping of the module docstring (``S = M M^T``).
+
+    The factor of the undamped ``S`` serves the inverse iteration and, where no damping is needed, the
+    solve; the damped matrix is refactored only when some arm of the batch needs it (a ``cond``).
+    """
+    eye = _eye(S.shape[0], S)
+    floor = _floor(S, params)
+    L = cholesky(S + floor * eye)
+    s2 = _inverse_iteration(S, L)
+    eps2 = params.damping_eps**2
+    lam2 = jnp.where(s2 < eps2, params.damping_max**2 * (1 - s2 / eps2), 0.0)
+
+    def damped(_):
+        return cho_solve(cholesky(S + (lam2 + floor) * eye), b)
+
+    return jax.lax.cond(jnp.any(lam2 > 0), damped, lambda _: cho_solve(L, b), None)
+
+
+def exact_solve(S: jax.Array, b: jax.Array, params: IKParams) -> jax.Array:
+    """``S^{-1} b`` for the projectors (only the floor added)."""
+    return cho_solve(cholesky(S + _floor(S, params) * _eye(S.shape[0], S)), b)
+
+
+def _set_level(model: IKModel, params: IKParams, active, tasks: SetTasks):
+    """Velocity and null-space projector of the set-based level of one mode."""
+    nv = model.kin.nv
+    idx = np.asarray(model.limited, np.int32)
+    n_lim = idx.size
+    batch = tasks.sigma.shape[1:]
+    drive = jnp.where(active, params.k_pos * jnp.maximum(-tasks.sigma, 0.0), 0.0)
+    a_lo, a_hi = active[:n_lim], active[n_lim : 2 * n_lim]
+    frozen = jnp.zeros((nv, *batch), bool).at[idx].set(a_lo | a_hi)
+    qdot = (
+        jnp.zeros((nv, *batch), tasks.sigma.dtype)
+        .at[idx]
+        .set(jnp.where(a_lo, drive[:n_lim], 0.0) - jnp.where(a_hi, drive[n_lim : 2 * n_lim], 0.0))
+    )
+    free = 1.0 - frozen.astype(qdot.dtype)
+    N = _eye(nv, tasks.G) * free[None]  # diag(free)
+    if tasks.sigma.shape[0] > 2 * n_lim:  # the Cartesian set-based rows, on the free joints
+        a_c = active[2 * n_lim :].astype(qdot.dtype)
+        G_c = tasks.G[2 * n_lim :]
+        C = G_c * a_c[:, None] * free[None]
+        residual = (drive[2 * n_lim :] - _mv(G_c, qdot)) * a_c
+        S = _gram(C) + _eye(C.shape[0], C) * (1.0 - a_c)[None]  # inactive rows padded out
+        qdot = qdot + _tmv(C, damped_solve(S, residual, params))
+        N = N - _tmm(C, exact_solve(S, C, params))
+    return qdot, N
+
+
+def _solve(model: IKModel, params: IKParams, active, tasks, levels, level_steps):
+    """The task-priority solution for one mode (``level_steps``: ``J_k^# xdot_k`` under SRMTP)."""
+    qdot, N = _set_level(model, params, active, tasks)
+    for k, (J, xdot) in enumerate(levels):
+        M = _mm(J, N)
+        S = _gram(M)
+        if model.law == "srmtp":
+            qdot = qdot + _mv(N, level_steps[k])
+        else:
+            qdot = qdot + _tmv(M, damped_solve(S, xdot - _mv(J, qdot), params))
+        if k + 1 < len(levels):
+            N = N - _tmm(M, exact_solve(S, M, params))
+    return qdot
+
+
+def _violating(params, tasks, qdot):
+    rate = _mv(tasks.G, qdot)
+    near = tasks.sigma <= tasks.threshold
+    return (near & (rate < 0)) | (tasks.sigma + rate * params.dt_s < 0)
+
+
+def step(
+    model: IKModel, params: IKParams, q: jax.Array, p_target: jax.Array, R_target: jax.Array
+) -> IKOutput:
+    """:func:`bcijax.ik.srmtp.step` with the fast linear algebra; trailing batch axes allowed."""
+    p, R, J = kinematics.site_jacobian(model.kin, q, model.tool_site)
+    xdot_p = params.k_pos * (p_target - p)
+    e_o = jnp.moveaxis(
+        quaternion.orientation_error(
+            jnp.moveaxis(R_target, (0, 1), (-2, -1)), jnp.moveaxis(R, (0, 1), (-2, -1))
+        ),
+        -1,
+        0,
+    )
+    xdot = jnp.concatenate([xdot_p, params.k_ori * e_o])
+    levels = [(J[LEVELS[name]], xdot[LEVELS[name]]) for name in model.levels]
+    tasks = set_tasks(model, params, q, tool=(p, J[:3]))
+    if model.law == "srmtp":  # J_k^# xdot_k does not depend on the mode: once per step
+        level_steps = [_tmv(Jk, damped_solve(_gram(Jk), xk, params)) for Jk, xk in levels]
+    else:
+        level_steps = None
+    n_set = tasks.sigma.shape[0]
+
+    def solve(active):
+        return _solve(model, params, active, tasks, levels, level_steps)
+
+    def new_violations(active, qdot):
+        return _violating(params, tasks, qdot) & ~active
+
+    def more(carry):
+        count, active, qdot = carry
+        return (count < n_set) & jnp.any(new_violations(active, qdot))
+
+    def one_pass(carry):
+        count, active, qdot = carry
+        active = active | new_violations(active, qdot)
+        return count + 1, active, solve(active)
+
+    # mode selection as in srmtp.step; with batch axes a pass runs while any arm gains a task (an arm
+    # that gains none recomputes the same solution)
+    inactive = jnp.zeros(tasks.sigma.shape, bool)
+    _, active, qdot = jax.lax.while_loop(more, one_pass, (0, inactive, solve(inactive)))
+    vmax = jnp.asarray(model.vmax, q.dtype)[(...,) + (None,) * (q.ndim - 1)]
+    scale = jnp.maximum(1.0, jnp.max(jnp.abs(qdot) / vmax, axis=0))
+    qdot = jnp.where(jnp.all(jnp.isfinite(qdot), axis=0), qdot / scale, 0.0)  # never a NaN command
+    pos_error = jnp.sqrt(jnp.sum((p_target - p) ** 2, axis=0))
+    return IKOutput(qdot, active, tasks.sigma, pos_error, jnp.sqrt(jnp.sum(e_o * e_o, axis=0)))
