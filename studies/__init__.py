@@ -1,6 +1,13 @@
 """Named studies, one per paper figure/table or parameter study, run by ``bcijax study run NAME``."""
 
-from studies import gillini_fig1, gillini_fig3_fig4, gillini_filter_stats, ik_safety  # noqa: F401  (registration)
+from studies import (  # noqa: F401  (registration)
+    gillini_fig1,
+    gillini_fig3_fig4,
+    gillini_fig7,
+    gillini_filter_stats,
+    gillini_table1,
+    ik_safety,
+)
 from studies.registry import STUDIES, Study, UnknownStudy, get, register
 
 __all__ = ["STUDIES", "Study", "UnknownStudy", "get", "register"]

@@ -85,3 +85,30 @@ def test_ik_safety_runs_engage_and_never_violate():
     assert table["joint_task_engaged"].mean() > 0.3 and table["table_task_engaged"].mean() > 0.3
     assert table["min_joint_margin_rad"].min() > -ik_safety.TOLERANCE
     assert table["min_table_clearance_m"].min() > -ik_safety.TOLERANCE
+
+
+def test_table1_reports_ours_next_to_the_seed(tmp_path):
+    """8 trials per condition: the batch shape the closed-loop tests compile for (one compilation)."""
+    studies.get("gillini-table1").run(8, 0, tmp_path)
+    for file in ("table1.png", "table1.pdf", "table1_trials.csv", "table1_accuracy_sweep.csv"):
+        assert (tmp_path / file).stat().st_size > 0, file
+    summary = pd.read_csv(tmp_path / "table1_summary.csv").set_index(["source", "filter"])
+    assert summary.loc[("seed Table I", "cascade"), "time_mean_s"] == 80
+    assert summary.loc[("seed Table I", "argmax"), "failure_rate"] == pytest.approx(0.4)
+    ours = summary.loc["bcijax"]
+    assert (ours.runs == 8).all() and (ours.safety_failures == 0).all()
+    assert ((ours.failure_lo <= ours.failure_rate) & (ours.failure_rate <= ours.failure_hi)).all()
+    sweep = pd.read_csv(tmp_path / "table1_accuracy_sweep.csv")
+    assert len(sweep) == 10 and set(sweep["filter"]) == {"cascade", "argmax"}
+    trials = pd.read_csv(tmp_path / "table1_trials.csv")
+    assert len(trials) == 16 and (trials.time_s[trials.completed] <= 120).all()
+
+
+def test_fig7_draws_a_completed_run_and_writes_its_log(tmp_path):
+    summary = studies.get("gillini-fig7").run(1, 0, tmp_path)
+    assert "completed in" in summary
+    assert (tmp_path / "fig7_path.png").stat().st_size > 0
+    log = pd.read_csv(tmp_path / "fig7_log.csv")
+    assert {"time_s", "mode", "command", "s", "p_des_m_0", "p_ee_m_2", "quat_ee_3", "q_rad_6"} <= set(log)
+    assert set(log["mode"]) == {0, 1, 2}  # all three control modes occur
+    assert log["task"].iloc[-1] == 4

@@ -1,5 +1,8 @@
-"""Shared-control policies: the MI pick-and-place mode machine and ErrP goal inference.
+"""Shared-control policies: the MI pick-and-place mode machine (seed 000) and ErrP goal inference.
 
-Empty in this release: the mode machine (seed 000, section II.B) and the ErrP goal inference
-(seed 001) are built on the filters, the robot models and the IK, which come first.
+- :mod:`bcijax.policies.pick_place`: user 2-D / robot / user 1-D control modes, eqs. 10-14, Fig. 5.
 """
+
+from bcijax.policies import pick_place
+
+__all__ = ["pick_place"]

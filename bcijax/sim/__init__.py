@@ -1,0 +1,5 @@
+"""Closed-loop simulation: plants and the pick-and-place trial."""
+
+from bcijax.sim.plant import KINEMATIC, Plant
+
+__all__ = ["KINEMATIC", "Plant"]

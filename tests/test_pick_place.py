@@ -1,0 +1,225 @@
+"""The pick-and-place mode machine on hand-built command sequences and end-effector poses (no arm)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bcijax.commands import REST, Command
+from bcijax.errors import InvalidParameter
+from bcijax.ik import quaternion
+from bcijax.policies import pick_place as pp
+from bcijax.policies.pick_place import Mode, Phase
+from bcijax.users import pick_place_user
+
+PARAMS = pp.policy_params()
+TASKS = pp.pick_and_place_tasks()
+DT = 1 / 64
+STEP = jax.jit(lambda state, command, p, R: pp.step(PARAMS, TASKS, state, command, p, R, DT))
+R_2D = np.asarray(quaternion.to_matrix(jnp.asarray(pp.seed_quaternion("user_2d"), jnp.float32)))
+START = np.array([-0.55, 0.10, 0.30])
+
+
+def fresh():
+    return pp.init(PARAMS, TASKS, jnp.asarray(START, jnp.float32), TASKS.target_m[0])
+
+
+def run(state, commands, p, R):
+    for c in commands:
+        state = STEP(state, c, jnp.asarray(p, jnp.float32), jnp.asarray(R, jnp.float32))
+    return state
+
+
+def goal(state):
+    p, q = pp.robot_goal(PARAMS, TASKS, state)
+    return np.asarray(p), np.asarray(quaternion.to_matrix(q))
+
+
+def test_user_2d_integrates_eqs_10_11():
+    v = float(PARAMS.v_des_m_s)
+    state = run(fresh(), [Command.RIGHT] * 10, START, R_2D)
+    np.testing.assert_allclose(state.p_des_m, START + np.array([10 * v * DT, 0, 0]), atol=1e-6)
+    state = run(
+        state,
+        [Command.BACKWARD] * 7 + [Command.NONE] * 5 + [Command.LEFT] * 3,
+        START,
+        R_2D,
+    )
+    np.testing.assert_allclose(state.p_des_m, START + np.array([7 * v * DT, -7 * v * DT, 0]), atol=1e-6)
+    assert int(state.mode) == Mode.USER_2D  # far from the bottle: no switch
+    state = run(state, [Command.LEFT] * 2000, START, R_2D)  # clamped at the workspace edge, z held
+    np.testing.assert_allclose(
+        state.p_des_m, [float(PARAMS.workspace_min_m[0]), START[1] - 7 * v * DT, START[2]], atol=1e-6
+    )
+
+
+def test_sphere_starts_the_task_and_robot_motions_hand_over():
+    trigger = np.asarray(pp.trigger_point(PARAMS, TASKS, fresh()))
+    state = run(fresh(), [REST], trigger + np.array([0.0, float(PARAMS.delta_m) + 1e-3, 0.0]), R_2D)
+    assert int(state.mode) == Mode.USER_2D  # just outside the sphere
+    state = run(state, [REST], trigger + np.array([0.0, float(PARAMS.delta_m) - 1e-3, 0.0]), R_2D)
+    assert (int(state.mode), int(state.phase)) == (Mode.ROBOT, Phase.APPROACH)
+    p_ini, R_ini = goal(state)
+    np.testing.assert_allclose(p_ini, np.asarray(TASKS.target_m[0] + TASKS.approach_m[0]), atol=1e-6)
+    state = run(
+        state, [Command.FORWARD] * 3, p_ini + np.array([0.05, 0, 0]), R_ini
+    )  # not there yet; commands ignored
+    assert int(state.phase) == Phase.APPROACH
+    np.testing.assert_allclose(state.p_des_m, p_ini, atol=1e-6)
+    state = run(state, [REST], p_ini, R_ini)
+    assert (int(state.mode), float(state.s)) == (Mode.USER_1D, 0.0)
+
+
+def _in_user_1d(task_index=0):
+    state = fresh()._replace(
+        mode=jnp.asarray(Mode.USER_1D, jnp.int32), task=jnp.asarray(task_index, jnp.int32)
+    )
+    return state
+
+
+def test_user_1d_follows_eqs_12_13_and_completes_a_grasp():
+    state = _in_user_1d()
+    p_fin = np.asarray(TASKS.target_m[0])
+    p_ini = p_fin + np.asarray(TASKS.approach_m[0])
+    rate = float(PARAMS.v_1d_m_s) / np.linalg.norm(p_ini - p_fin)  # ds/dt
+    state = run(
+        state,
+        [Command.FORWARD] * 20 + [Command.LEFT] * 5 + [Command.BACKWARD] * 4,
+        p_ini,
+        R_2D,
+    )
+    s = 16 * rate * DT
+    assert float(state.s) == pytest.approx(s, abs=1e-6)
+    np.testing.assert_allclose(state.p_des_m, (1 - s) * p_ini + s * p_fin, atol=1e-6)
+    np.testing.assert_allclose(state.quat_des, TASKS.quat[0], atol=1e-7)
+    n_left = int(np.ceil((1 - s) / (rate * DT))) - 1
+    state = run(state, [Command.FORWARD] * n_left, p_ini, R_2D)
+    assert int(state.mode) == Mode.USER_1D and not bool(state.holding)
+    state = run(state, [Command.FORWARD], p_fin, R_2D)
+    assert (int(state.mode), int(state.phase), float(state.s)) == (Mode.ROBOT, Phase.COMPLETE, 1.0)
+    assert bool(state.holding)
+    p_lift, R_lift = goal(state)
+    np.testing.assert_allclose(p_lift, p_fin + np.asarray(TASKS.exit_m[0]), atol=1e-6)
+    state = run(state, [REST], p_lift, R_lift)
+    np.testing.assert_allclose(state.object_m, p_lift, atol=1e-6)  # the held bottle moved with the gripper
+    assert int(state.phase) == Phase.RETURN
+    p_travel, R_travel = goal(state)
+    assert p_travel[2] == pytest.approx(float(PARAMS.travel_z_m))
+    state = run(state, [REST], p_travel, R_travel)
+    assert (int(state.mode), int(state.task)) == (Mode.USER_2D, 1)
+
+
+def test_a_release_leaves_the_object_and_the_last_task_ends_the_run():
+    state = _in_user_1d(3)._replace(holding=jnp.asarray(True), s=jnp.asarray(0.999, jnp.float32))
+    p_fin = np.asarray(TASKS.target_m[3])
+    state = run(state, [Command.FORWARD], p_fin, R_2D)
+    assert int(state.phase) == Phase.COMPLETE and not bool(state.holding)
+    np.testing.assert_allclose(state.object_m, p_fin, atol=1e-6)
+    for _ in range(2):  # back out, then the travel pose
+        p, R = goal(state)
+        state = run(state, [REST], p, R)
+    assert bool(state.done) and int(state.task) == 4
+    t = float(state.done_time_s)
+    state = run(state, [Command.RIGHT] * 5, START, R_2D)  # frozen once done
+    assert float(state.done_time_s) == t and bool(state.done)
+
+
+def test_backward_at_the_start_aborts_only_under_the_literal_rule():
+    p_ini = np.asarray(TASKS.target_m[0] + TASKS.approach_m[0])
+    state = run(_in_user_1d(), [Command.BACKWARD] * 5, p_ini, R_2D)
+    assert (int(state.mode), float(state.s)) == (Mode.USER_1D, 0.0)  # no progress yet: nothing to undo
+    literal = pp.policy_params(abort_at_start=True)
+    state = pp.step(
+        literal, TASKS, _in_user_1d(), Command.BACKWARD, jnp.asarray(p_ini), jnp.asarray(R_2D), DT
+    )
+    assert (int(state.mode), int(state.phase)) == (Mode.ROBOT, Phase.ABORT)
+
+
+def test_going_back_to_the_start_aborts_and_the_sphere_rearms_only_outside():
+    state = _in_user_1d()
+    p_ini = np.asarray(TASKS.target_m[0] + TASKS.approach_m[0])
+    state = run(state, [Command.FORWARD] * 3 + [Command.BACKWARD] * 2, p_ini, R_2D)
+    assert int(state.mode) == Mode.USER_1D and float(state.s) > 0
+    state = run(state, [Command.BACKWARD], p_ini, R_2D)
+    assert (int(state.mode), int(state.phase), int(state.aborts)) == (Mode.ROBOT, Phase.ABORT, 1)
+    p_back, R_back = goal(state)
+    np.testing.assert_allclose(p_back, [p_ini[0], p_ini[1], float(PARAMS.travel_z_m)], atol=1e-6)
+    state = run(state, [REST], p_back, R_back)
+    assert int(state.mode) == Mode.USER_2D and not bool(state.armed) and int(state.task) == 0
+    trigger = np.asarray(pp.trigger_point(PARAMS, TASKS, state))
+    state = run(state, [REST], trigger, R_2D)
+    assert int(state.mode) == Mode.USER_2D  # disarmed: inside the sphere, nothing starts
+    state = run(state, [REST], trigger + np.array([float(PARAMS.rearm_m) + 0.01, 0, 0]), R_2D)
+    assert bool(state.armed)
+    state = run(state, [REST], trigger, R_2D)
+    assert int(state.mode) == Mode.ROBOT
+
+
+def test_lax_switch_dispatch_batches():
+    states = jax.tree.map(
+        lambda *a: jnp.stack(a),
+        fresh(),
+        _in_user_1d(),
+        fresh()._replace(mode=jnp.asarray(1, jnp.int32), phase=jnp.asarray(1, jnp.int32)),
+    )
+    p = jnp.broadcast_to(jnp.asarray(START, jnp.float32), (3, 3))
+    R = jnp.broadcast_to(jnp.asarray(R_2D), (3, 3, 3))
+    batched = jax.vmap(lambda s, pe, Re: pp.step(PARAMS, TASKS, s, Command.FORWARD, pe, Re, DT))(states, p, R)
+    for i in range(3):
+        one = STEP(jax.tree.map(lambda a, i=i: a[i], states), Command.FORWARD, p[i], R[i])
+        for a, b in zip(
+            jax.tree.leaves(one), jax.tree.leaves(jax.tree.map(lambda a, i=i: a[i], batched)), strict=True
+        ):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_user_chooses_axis_with_hysteresis_and_rests_in_the_dead_zone():
+    user = pick_place_user.pick_place_user_params(reaction_s=0.0)
+    state = fresh()._replace(since_switch_s=jnp.asarray(5.0, jnp.float32))
+    trigger = np.asarray(pp.trigger_point(PARAMS, TASKS, state))
+    decide = jax.jit(lambda u, pol, p: pick_place_user.intention(user, u, PARAMS, TASKS, pol, p))
+    u = pick_place_user.init()
+    u, c = decide(u, state, jnp.asarray(trigger + np.array([-0.10, 0.30, 0])))  # far in y: move -y
+    assert int(c) == Command.BACKWARD and int(u.axis) == 1
+    u, c = decide(
+        u, state, jnp.asarray(trigger + np.array([-0.10, 0.12, 0]))
+    )  # x error not 1.5x larger: keep y
+    assert int(c) == Command.BACKWARD
+    u, c = decide(
+        u, state, jnp.asarray(trigger + np.array([-0.10, 0.01, 0]))
+    )  # y in the dead zone: switch to x
+    assert int(c) == Command.RIGHT and int(u.axis) == 0
+    u, c = decide(u, state, jnp.asarray(trigger + np.array([0.01, -0.01, 0])))
+    assert int(c) == REST
+    u, c = decide(
+        u,
+        state._replace(since_switch_s=jnp.asarray(0.0, jnp.float32)),
+        jnp.asarray(trigger + np.array([-0.1, 0.3, 0])),
+    )
+    u2 = pick_place_user.pick_place_user_params(reaction_s=0.5)
+    _, c = pick_place_user.intention(
+        u2, u, PARAMS, TASKS, state._replace(since_switch_s=jnp.asarray(0.2)), jnp.asarray(trigger)
+    )
+    assert int(c) == REST  # still reacting to the last switch
+    _, c = decide(u, _in_user_1d()._replace(since_switch_s=jnp.asarray(5.0)), jnp.asarray(trigger))
+    assert int(c) == Command.FORWARD
+
+
+def test_validation():
+    with pytest.raises(InvalidParameter, match="v_des_m_s"):
+        pp.policy_params(v_des_m_s=0.0)
+    with pytest.raises(InvalidParameter, match="rearm_m"):
+        pp.policy_params(delta_m=0.1, rearm_m=0.05)
+    with pytest.raises(InvalidParameter, match="quat_2d"):
+        pp.policy_params(quat_2d=(1.0, 1.0, 0.0, 0.0))
+    with pytest.raises(InvalidParameter, match="bottle_m"):
+        pp.pick_and_place_tasks(bottle_m=(0.1, 0.2))
+    with pytest.raises(InvalidParameter, match="axis_hysteresis"):
+        pick_place_user.pick_place_user_params(axis_hysteresis=0.5)
+
+
+def test_seed_quaternions_are_unit_and_converted_from_xyzw():
+    q = pp.seed_quaternion("grasp")
+    np.testing.assert_allclose(q, [0.0, -0.7071, 0.0, 0.7071] / np.linalg.norm([0.7071, 0.7071]), atol=1e-12)
+    R = np.asarray(quaternion.to_matrix(jnp.asarray(q)))
+    np.testing.assert_allclose(R[:, 2], [-1, 0, 0], atol=1e-6)  # the gripper approaches along -x
