@@ -7,6 +7,10 @@ from studies import (  # noqa: F401  (registration)
     gillini_filter_stats,
     gillini_table1,
     ik_safety,
+    jaquier_figs,
+    jaquier_sweep,
+    jaquier_table2,
+    jaquier_wam,
 )
 from studies.registry import STUDIES, Study, UnknownStudy, get, register
 

@@ -112,3 +112,22 @@ def test_fig7_draws_a_completed_run_and_writes_its_log(tmp_path):
     assert {"time_s", "mode", "command", "s", "p_des_m_0", "p_ee_m_2", "quat_ee_3", "q_rad_6"} <= set(log)
     assert set(log["mode"]) == {0, 1, 2}  # all three control modes occur
     assert log["task"].iloc[-1] == 4
+
+
+@pytest.mark.parametrize(
+    "name", ["jaquier-table2", "jaquier-fig9", "jaquier-fig10", "jaquier-sweep", "jaquier-wam"]
+)
+def test_errp_studies_write_tables_and_figures(name, tmp_path):
+    summary = studies.get(name).run(64, 0, tmp_path)
+    assert summary
+    assert any(p.suffix == ".png" for p in tmp_path.iterdir()) and any(
+        p.suffix == ".csv" for p in tmp_path.iterdir()
+    )
+    if name == "jaquier-table2":
+        table = pd.read_csv(tmp_path / "table2_summary.csv")
+        assert set(table.condition) >= {"s1", "s2", "s3", "s4", "virtual cursor", "random walk (mean user)"}
+        walk = table[table.strategy == "random"].actions_mean.mean()
+        assert walk > 2 * table[table.condition == "virtual cursor"].actions_mean.mean()
+    if name == "jaquier-wam":
+        moves = pd.read_csv(tmp_path / "wam_moves.csv")
+        assert moves.end_error_m.max() < 1e-3  # every move ends pointing at its cell

@@ -1,4 +1,12 @@
-"""Closed-loop simulation: plants and the pick-and-place trial."""
+"""Closed-loop simulation: plants, the pick-and-place trial (seed 000), the ErrP episodes and the WAM
+reaching task (seed 001).
+
+- :mod:`bcijax.sim.plant`: the plant interface and the kinematic plant;
+- :mod:`bcijax.sim.pick_place`, :mod:`bcijax.sim.seed000`: MI pick-and-place trials;
+- :mod:`bcijax.sim.errp_episode`: ErrP online/offline protocols on the grid;
+- :mod:`bcijax.sim.profile`, :mod:`bcijax.sim.wam_reach`: the parabolic velocity profile and the WAM
+  pointing at the grid with the IK in the loop.
+"""
 
 from bcijax.sim.plant import KINEMATIC, Plant
 

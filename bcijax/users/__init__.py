@@ -1,6 +1,6 @@
 """Synthetic users: models of what a BCI decoder emits for a given intention."""
 
-from bcijax.users import pick_place_user
+from bcijax.users import errp_user, pick_place_user
 from bcijax.users.mi import (
     DEFAULT_ACCURACY,
     MIUserParams,
@@ -18,6 +18,7 @@ __all__ = [
     "MIUserSample",
     "MIUserState",
     "accuracy_for_separation",
+    "errp_user",
     "mi_user_params",
     "pick_place_user",
     "separation_for_accuracy",

@@ -1,0 +1,101 @@
+"""``jaquier-wam``: one ErrP episode with the WAM in the loop (seed 001, sections 3.2-3.4, Algorithm 2).
+
+The inference runs on the grid abstraction (``bcijax.sim.errp_episode``, synthetic user s3, target
+(4;5) from start (4;2), the first of 16 episodes that converges on the true goal); the visited states
+then drive the arm (``bcijax.sim.wam_reach.arm_episode``): from the initial configuration pointing at
+the centre the pointer goes to the start cell, performs every action in its 1.5 s period along the
+parabolic velocity profile (goal-reached: no motion), then goes back from the board and points at the
+inferred goal. Reported: the pointing error at every cell, the smallest joint-limit margin (Table 1),
+and the duration.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from bcijax.ik import kinematics
+from bcijax.policies import errp
+from bcijax.sim import errp_episode as ee
+from bcijax.sim import wam_reach
+from bcijax.users import errp_user
+from studies.jaquier_table2 import START_FIXED, N, cell
+from studies.output import save_figure, save_table
+from studies.registry import register
+
+TARGET = (4, 5)
+SUBJECT = "s3"
+
+
+def grid_episode(seed: int):
+    s = errp_user.SEED_SUBJECTS[SUBJECT]
+    user, params = errp_user.errp_user_params(s["tpr"], s["tnr"]), errp.inference_params()
+    config = ee.EpisodeConfig(n=N, log=True)
+    tabs = ee.tables(config, params)
+    run = jax.vmap(lambda k: ee.episode_fn(config)(params, user, tabs, cell(TARGET), cell(START_FIXED), k))
+    result, log = run(jax.random.split(jax.random.PRNGKey(seed), 16))
+    ok = np.flatnonzero(np.asarray(result.success))
+    i = int(ok[0]) if ok.size else 0
+    return jax.tree.map(lambda a: np.asarray(a)[i], result), jax.tree.map(lambda a: np.asarray(a)[i], log)
+
+
+@register("jaquier-wam", "one ErrP episode with the WAM pointing at the grid (IK, parabolic profile)")
+def run(trials: int, seed: int, out: Path) -> str:
+    result, log = grid_episode(seed)
+    states_rc = np.stack(np.divmod(log.states, N), axis=-1).astype(np.int32)
+    n_steps = int(result.n_actions)
+    goal_rc = np.array(np.divmod(int(result.inferred), N), np.int32)
+    wam_reach.check_episode(states_rc, n_steps, goal_rc)
+    model, params = wam_reach.reach_model(), wam_reach.reach_params()
+    steps = wam_reach.action_steps(params)
+    q = jnp.asarray(wam_reach.start_configuration(params))
+    centre, first = (wam_reach.cell_target_m(params, jnp.asarray(rc)) for rc in ((2, 2), states_rc[0]))
+    q, _ = jax.jit(lambda q: wam_reach.move(model, params, q, centre, first, steps))(q)  # go to the start
+    episode = jax.jit(lambda q, s, n, g: wam_reach.arm_episode(model, params, q, s, n, g, steps))
+    q_end, arm = episode(q, jnp.asarray(states_rc[: n_steps + 1]), n_steps, jnp.asarray(goal_rc))
+    pointer = np.asarray(arm.p_pointer_m)  # (moves, steps, 3)
+    reference = np.asarray(arm.p_ref_m)
+    tips = np.concatenate(
+        [pointer[1:, 0], np.asarray(kinematics.site_pose(model.kin, q_end, model.tool_site)[0])[None]]
+    )
+    aims = reference[:, -1]
+    errors = np.linalg.norm(tips - aims, axis=-1)
+    margin = float(np.min(np.asarray(arm.sigma_min)))
+    duration = float(np.asarray(arm.time_s)[-1, -1]) + float(params.dt_s)
+    table = pd.DataFrame(
+        {
+            "move": np.arange(len(errors)),
+            "end_error_m": errors,
+            "x_m": tips[:, 0],
+            "y_m": tips[:, 1],
+            "z_m": tips[:, 2],
+        }
+    )
+    save_table(table, out, "wam_moves")
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    cells = np.asarray(params.cells_m)
+    ax1.plot(cells[..., 1].ravel(), cells[..., 2].ravel(), "s", color="0.8", ms=14)
+    ax1.plot(*cells[TARGET[0] - 1, TARGET[1] - 1, 1:], "r*", ms=14, label="target (4;5)")
+    flat = pointer.reshape(-1, 3)
+    ax1.plot(flat[:, 1], flat[:, 2], color="tab:blue", lw=1, label="pointer")
+    ax1.set(
+        xlabel="y [m] (robot's left is +y)", ylabel="z [m]", title=f"{n_steps} actions, then back and point"
+    )
+    ax1.invert_xaxis()
+    ax1.legend(fontsize=8)
+    t = np.asarray(arm.time_s).ravel()
+    ax2.plot(t, np.asarray(arm.sigma_min).ravel(), color="k", lw=1)
+    ax2.axhline(0, color="tab:red", ls="--", lw=1)
+    ax2.set(xlabel="time [s]", ylabel="smallest joint-limit margin [rad]")
+    fig.tight_layout()
+    save_figure(fig, out, "wam_episode")
+    return (
+        f"{n_steps} actions, inferred ({goal_rc[0] + 1};{goal_rc[1] + 1}), {duration:.1f} s with the arm; "
+        f"worst end-of-move pointing error {errors.max() * 1e3:.2f} mm, smallest joint margin "
+        f"{margin:.3f} rad"
+    )

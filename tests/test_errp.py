@@ -1,0 +1,156 @@
+"""ErrP goal inference against NumPy and hand-computed references, and the synthetic ErrP user."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bcijax.errors import InvalidParameter
+from bcijax.policies import errp, errp_reference
+from bcijax.sim import errp_episode as ee
+from bcijax.users import errp_user
+
+PARAMS = errp.inference_params(dtype=jnp.float32)
+
+
+def test_value_iteration_matches_numpy_and_hand_values_on_3x3():
+    grid = errp.grid_model(3)
+    Q = np.asarray(errp.q_values(grid, PARAMS))
+    np.testing.assert_allclose(Q, errp_reference.value_iteration(3), atol=1e-6)
+    # goal (0, 0): from the centre (1, 1) UP and LEFT are optimal (-1 - 1 = -2), DOWN/RIGHT -4
+    centre, goal = errp.state_index(3, 1, 1), errp.state_index(3, 0, 0)
+    np.testing.assert_allclose(Q[goal, centre], [-2, -4, -2, -4, -10])
+    corner = errp.state_index(3, 2, 2)  # far corner: distance 4; UP/LEFT -4, DOWN/RIGHT unavailable
+    assert Q[goal, corner, errp.Action.UP] == -4 and np.isneginf(Q[goal, corner, errp.Action.DOWN])
+    assert Q[goal, goal, errp.Action.GOAL] == 0
+    np.testing.assert_allclose(Q, errp_reference.value_iteration(3), atol=1e-6)
+    Q5 = np.asarray(errp.q_values(errp.grid_model(5), errp.inference_params(gamma=0.9, step_reward=-0.5)))
+    np.testing.assert_allclose(Q5, errp_reference.value_iteration(5, -0.5, -10.0, 0.9), atol=1e-5)
+
+
+def test_policy_and_labelling():
+    Q = errp.q_values(errp.grid_model(3), PARAMS)
+    pi = np.asarray(errp.policy(Q, PARAMS.tau))
+    np.testing.assert_allclose(pi.sum(-1), 1.0, atol=1e-6)
+    pc = np.asarray(errp.p_correct(Q, PARAMS.tau))
+    np.testing.assert_allclose(pc, errp_reference.p_correct(np.asarray(Q), 1.0), atol=1e-6)
+    centre, goal = errp.state_index(3, 1, 1), errp.state_index(3, 0, 0)
+    np.testing.assert_allclose(
+        pc[goal, centre, :4], [1, np.exp(-2), 1, np.exp(-2)], rtol=1e-6
+    )  # both optimal: 1
+    opt = np.asarray(errp.p_correct(Q, PARAMS.tau, "optimal"))
+    np.testing.assert_array_equal(opt[goal, centre], [1, 0, 1, 0, 0])
+    with pytest.raises(InvalidParameter, match="labelling"):
+        errp.p_correct(Q, PARAMS.tau, "majority")
+
+
+def test_posterior_matches_a_plain_python_bayes_update_and_stays_normalised():
+    Q = errp.q_values(errp.grid_model(5), PARAMS)
+    pc = np.asarray(errp.p_correct(Q, PARAMS.tau))
+    rng = np.random.default_rng(0)
+    update = jax.jit(lambda lp, p, d: errp.log_update(PARAMS, lp, p, d))
+    log_post = jnp.full(25, -np.log(25.0))
+    plain = [1 / 25] * 25
+    for _ in range(200):
+        s, a, d = rng.integers(25), rng.integers(5), rng.uniform()
+        log_post = update(log_post, jnp.asarray(pc[:, s, a]), d)
+        plain = errp_reference.bayes_update(plain, list(pc[:, s, a]), d, float(PARAMS.likelihood_floor))
+    np.testing.assert_allclose(np.exp(np.asarray(log_post)), plain, atol=1e-5)
+
+    # 10,000 steps of adversarial decoder output: finite, normalised, never saturated to NaN
+    def body(lp, k):
+        k1, k2 = jax.random.split(k)
+        s, a = jax.random.randint(k1, (), 0, 25), jax.random.randint(k2, (), 0, 5)
+        lp = errp.log_update(PARAMS, lp, jnp.asarray(pc)[:, s, a], jnp.where(s % 2 == 0, 1.0, 0.0))
+        return lp, jax.scipy.special.logsumexp(lp)
+
+    lp, norms = jax.jit(
+        lambda k: jax.lax.scan(body, jnp.full(25, -np.log(25.0)), jax.random.split(k, 10_000))
+    )(jax.random.PRNGKey(1))
+    assert np.all(np.isfinite(np.asarray(lp))) and np.allclose(np.asarray(norms), 0.0, atol=1e-4)
+
+
+@functools.lru_cache
+def _online(strategy):
+    return ee.EpisodeConfig(strategy=strategy, max_actions=300)
+
+
+def _run(strategy, user, n, seed):
+    rng = np.random.default_rng(seed)
+    goals = jnp.asarray(rng.integers(0, 25, n), jnp.int32)
+    starts = jnp.full(n, 12, jnp.int32)
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    return ee.run_online(_online(strategy), PARAMS, user, goals, starts, keys, chunk_size=256), np.asarray(
+        goals
+    )
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "infomax"])
+def test_a_perfect_decoder_finds_the_goal_and_never_a_wrong_one(strategy):
+    r, goals = _run(strategy, errp_user.errp_user_params(1.0, 1.0), 256, 2)
+    assert np.all(r.converged) and np.all(r.success)
+    np.testing.assert_array_equal(r.inferred, goals)
+    assert np.mean(r.n_actions) < 15 and np.max(r.n_actions) <= 40  # few actions on a 5x5 grid
+
+
+def test_random_walk_is_the_slow_baseline_and_shared_control_is_faster():
+    user = errp_user.errp_user_params()  # the seed's mean online accuracies
+    greedy, _ = _run("greedy", user, 256, 3)
+    walk, _ = _run("random", user, 256, 3)
+    assert np.mean(greedy.n_actions) < 0.5 * np.mean(walk.n_actions)
+    assert 80 < np.mean(walk.n_actions) < 220  # the seed cites about 150 actions for a random walk
+
+
+def test_synthetic_decoder_rates_equal_the_configured_ones():
+    user = errp_user.errp_user_params(0.793, 0.688)
+    cfg = _online("greedy")
+    tabs = ee.tables(cfg, PARAMS)
+    logs = jax.jit(jax.vmap(lambda k: ee.offline_run(cfg, user, tabs, 0.3, k, 100)))(
+        jax.random.split(jax.random.PRNGKey(4), 200)
+    )
+    correct, decided = np.asarray(logs.correct).ravel(), np.asarray(logs.decoder_p).ravel() >= 0.5
+    tpr, tnr = decided[correct].mean(), (~decided[~correct]).mean()
+    for rate, want, k in ((tpr, 0.793, correct.sum()), (tnr, 0.688, (~correct).sum())):
+        assert abs(rate - want) < 4 * np.sqrt(want * (1 - want) / k), (rate, want)
+    assert abs((~correct).mean() - 0.3) < 0.03  # Algorithm 1's error probability (walls aside)
+
+
+def test_batched_episodes_equal_one_at_a_time_and_the_log_is_consistent():
+    user = errp_user.errp_user_params()
+    cfg = _online("greedy")
+    r, goals = _run("greedy", user, 256, 5)
+    log_cfg = ee.EpisodeConfig(strategy="greedy", max_actions=300, log=True)
+    tabs = ee.tables(log_cfg, PARAMS)
+    keys = jax.random.split(jax.random.PRNGKey(5), 256)
+    for i in (0, 7):
+        one, log = ee.episode_fn(log_cfg)(PARAMS, user, tabs, jnp.int32(goals[i]), jnp.int32(12), keys[i])
+        assert int(one.n_actions) == int(r.n_actions[i]) and int(one.inferred) == int(r.inferred[i])
+        assert int(np.sum(log.active)) == int(one.n_actions)
+        np.testing.assert_allclose(np.asarray(log.posterior).sum(-1), 1.0, atol=1e-5)
+    assert cfg.max_actions == 300
+
+
+def test_numpy_reference_episode_agrees_statistically():
+    Q = np.asarray(errp.q_values(errp.grid_model(5), PARAMS))
+    pc = errp_reference.p_correct(Q, 1.0)
+    rng = np.random.default_rng(6)
+    goals = rng.integers(0, 25, 200)
+    ref = [errp_reference.online_episode(rng, Q, pc, int(g), 12, 5, 0.769, 0.565) for g in goals]
+    r, _ = _run("greedy", errp_user.errp_user_params(), 256, 6)
+    ours, theirs = np.mean(r.n_actions), np.mean([n for _, n, _ in ref])
+    assert abs(ours - theirs) < 0.2 * theirs, (ours, theirs)
+
+
+def test_validation():
+    with pytest.raises(InvalidParameter, match="conv_p"):
+        errp.inference_params(conv_p=1.0)
+    with pytest.raises(InvalidParameter, match="wrong_goal_reward"):
+        errp.inference_params(wrong_goal_reward=-0.5)
+    with pytest.raises(InvalidParameter, match="tpr"):
+        errp_user.errp_user_params(tpr=0.0)
+    with pytest.raises(InvalidParameter, match="strategy"):
+        ee.EpisodeConfig(strategy="oracle")
+    with pytest.raises(InvalidParameter, match="n"):
+        errp.grid_model(1)
