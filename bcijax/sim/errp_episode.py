@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.scipy.special import ndtri
 
 from bcijax.batch import map_chunked
 from bcijax.errors import InvalidParameter
@@ -82,6 +83,35 @@ class EpisodeLog(NamedTuple):
     active: jax.Array  # (T,) bool, the action was performed (before convergence)
 
 
+def _hash32(x: jax.Array) -> jax.Array:
+    """A 32-bit integer mixing function (Wellons' "lowbias32": xor-shift-multiply, bias about 0.17)."""
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * jnp.uint32(0x846CA68B)
+    return x ^ (x >> 16)
+
+
+def block_draws(key: jax.Array, block: jax.Array, dtype) -> jax.Array:
+    """(BLOCK, 8) random numbers of actions ``block * BLOCK ...``: per action 6 uniforms for the device,
+    a uniform (misjudgement) and a normal (decoder score noise) for the user.
+
+    One threefry draw per block seeds a counter-based hash for the block's 160 numbers: threefry for
+    every number cost more than the whole inference step on this CPU (0.16 s of 0.45 s for 10,000
+    episodes). The normal is ``Phi^-1`` of a uniform.
+    """
+    seed = jax.random.bits(jax.random.fold_in(key, block), (), jnp.uint32)
+    counter = jnp.arange(BLOCK * 8, dtype=jnp.uint32).reshape(BLOCK, 8)
+    bits = _hash32(seed ^ _hash32(counter * jnp.uint32(0x9E3779B9) + jnp.uint32(1)))
+    u = ((bits >> 8).astype(dtype) + 0.5) * (1.0 / (1 << 24))  # in (0, 1)
+    return u.at[:, 7].set(ndtri(u[:, 7]))
+
+
+def goal_priority(key: jax.Array, n_goals: int, dtype) -> jax.Array:
+    """Per-episode tie-breaks between equally probable goals (``errp.select_action``'s ``priority``)."""
+    return jax.random.uniform(jax.random.fold_in(key, 1_000_003), (n_goals,), dtype)
+
+
 def online_episode(
     config: EpisodeConfig,
     params: errp.InferenceParams,
@@ -118,24 +148,18 @@ def online_episode(
         return (new_state, log_post, done, count), out
 
     mu = errp_user.separations(user)
-    # per-episode tie-breaks between equally probable goals
-    priority = jax.random.uniform(jax.random.fold_in(key, 1_000_003), (G,), log_post0.dtype)
-
-    def draws(k, count):  # per action 6 uniforms for the device, a uniform and a normal for the user
-        k_u, k_n = jax.random.split(k)
-        uniforms = jax.random.uniform(k_u, (count, 7), log_post0.dtype)
-        return jnp.concatenate([uniforms, jax.random.normal(k_n, (count, 1), log_post0.dtype)], axis=1)
+    priority = goal_priority(key, G, log_post0.dtype)
 
     init = (jnp.asarray(start, jnp.int32), log_post0, jnp.asarray(False), jnp.asarray(0, jnp.int32))
     if config.log:  # the same draws as the blocks below
         n_blocks = config.max_actions // BLOCK
-        every = jax.vmap(lambda i: draws(jax.random.fold_in(key, i), BLOCK))(jnp.arange(n_blocks))
+        every = jax.vmap(lambda i: block_draws(key, i, log_post0.dtype))(jnp.arange(n_blocks))
         (_, log_post, done, count), out = jax.lax.scan(body, init, every.reshape(config.max_actions, 8))
     else:  # blocks of BLOCK actions until converged: a batch stops when its last episode converges
 
         def run_block(c):
             i, carry = c
-            return i + 1, jax.lax.scan(body, carry, draws(jax.random.fold_in(key, i), BLOCK))[0]
+            return i + 1, jax.lax.scan(body, carry, block_draws(key, i, log_post0.dtype))[0]
 
         def more(c):
             i, carry = c
