@@ -12,6 +12,7 @@ greedy strategy and the default inference parameters.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import jax
@@ -30,14 +31,26 @@ TARGET = (4, 5)
 MAX_ACTIONS = 300
 
 
+@functools.lru_cache(maxsize=1)
+def _episodes():
+    """Logged episodes for target (4;5) from (4;2), vmapped over keys, with the user as an argument:
+    one compilation for every subject and both figures."""
+    config = ee.EpisodeConfig(n=N, max_actions=MAX_ACTIONS, log=True)
+
+    def run(params, user, keys):
+        tabs = ee.tables(config, params)
+
+        def one(k):
+            return ee.online_episode(config, params, user, tabs, cell(TARGET), cell(START_FIXED), k)
+
+        return jax.vmap(one)(keys)
+
+    return jax.jit(run)
+
+
 def _logged(user, seed: int, count: int):
     params = errp.inference_params()
-    config = ee.EpisodeConfig(n=N, max_actions=MAX_ACTIONS, log=True)
-    tabs = ee.tables(config, params)
-    run = jax.jit(
-        jax.vmap(lambda k: ee.online_episode(config, params, user, tabs, cell(TARGET), cell(START_FIXED), k))
-    )
-    return params, run(jax.random.split(jax.random.PRNGKey(seed), count))
+    return params, _episodes()(params, user, jax.random.split(jax.random.PRNGKey(seed), count))
 
 
 @register(

@@ -119,7 +119,6 @@ def test_synthetic_decoder_rates_equal_the_configured_ones():
 
 def test_batched_episodes_equal_one_at_a_time_and_the_log_is_consistent():
     user = errp_user.errp_user_params()
-    cfg = _online("greedy")
     r, goals = _run("greedy", user, 256, 5)
     log_cfg = ee.EpisodeConfig(strategy="greedy", max_actions=300, log=True)
     tabs = ee.tables(log_cfg, PARAMS)
@@ -129,7 +128,6 @@ def test_batched_episodes_equal_one_at_a_time_and_the_log_is_consistent():
         assert int(one.n_actions) == int(r.n_actions[i]) and int(one.inferred) == int(r.inferred[i])
         assert int(np.sum(log.active)) == int(one.n_actions)
         np.testing.assert_allclose(np.asarray(log.posterior).sum(-1), 1.0, atol=1e-5)
-    assert cfg.max_actions == 300
 
 
 def test_numpy_reference_episode_agrees_statistically():

@@ -191,16 +191,15 @@ def test_user_chooses_axis_with_hysteresis_and_rests_in_the_dead_zone():
     assert int(c) == Command.RIGHT and int(u.axis) == 0
     u, c = decide(u, state, jnp.asarray(trigger + np.array([0.01, -0.01, 0])))
     assert int(c) == REST
-    u, c = decide(
-        u,
-        state._replace(since_switch_s=jnp.asarray(0.0, jnp.float32)),
-        jnp.asarray(trigger + np.array([-0.1, 0.3, 0])),
-    )
-    u2 = pick_place_user.pick_place_user_params(reaction_s=0.5)
-    _, c = pick_place_user.intention(
-        u2, u, PARAMS, TASKS, state._replace(since_switch_s=jnp.asarray(0.2)), jnp.asarray(trigger)
-    )
-    assert int(c) == REST  # still reacting to the last switch
+    far = jnp.asarray(trigger + np.array([-0.1, 0.3, 0]))
+    _, c = decide(u, state._replace(since_switch_s=jnp.asarray(0.0, jnp.float32)), far)
+    assert int(c) == Command.BACKWARD  # no reaction time: acts at once after a switch
+    slow = pick_place_user.pick_place_user_params(reaction_s=0.5)
+    for since, expected in ((0.2, REST), (0.6, Command.BACKWARD)):  # rests until reaction_s has passed
+        _, c = pick_place_user.intention(
+            slow, u, PARAMS, TASKS, state._replace(since_switch_s=jnp.asarray(since)), far
+        )
+        assert int(c) == expected, since
     _, c = decide(u, _in_user_1d()._replace(since_switch_s=jnp.asarray(5.0)), jnp.asarray(trigger))
     assert int(c) == Command.FORWARD
 

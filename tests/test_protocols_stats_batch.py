@@ -67,6 +67,20 @@ def test_map_chunked_equals_direct_and_compiles_once():
     assert len(traces) == 1
 
 
+def test_map_chunked_sub_batches_equal_one_vmap():
+    def fn(scale, x):  # a while_loop whose length depends on the element, as in the ErrP episodes
+        return jax.lax.while_loop(lambda c: c[0] < x, lambda c: (c[0] + 1, c[1] + scale), (0.0, 0.0))[1]
+
+    x = np.array([3.0, 0.0, 7.0, 1.0, 2.0, 5.0, 4.0])
+    plain = map_chunked(fn, x, shared=(jnp.asarray(2.0),), chunk_size=7)
+    for sub in (2, 3, 7):  # 7 elements in sub-batches of 2 or 3: padded up to 8 or 9
+        out = map_chunked(fn, x, shared=(jnp.asarray(2.0),), chunk_size=7, sub_batch=sub)
+        np.testing.assert_allclose(out, plain)
+    np.testing.assert_allclose(plain, 2.0 * x)
+    with pytest.raises(InvalidParameter, match="sub_batch"):
+        map_chunked(fn, x, shared=(jnp.asarray(2.0),), sub_batch=0)
+
+
 def test_map_chunked_validation():
     with pytest.raises(InvalidParameter, match="leading batch axis"):
         map_chunked(lambda a, b: a + b, np.zeros(3), np.zeros(4))

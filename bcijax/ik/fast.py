@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bcijax.ik import kinematics, quaternion
-from bcijax.ik.srmtp import LEVELS, IKModel, IKOutput, IKParams, SetTasks, set_tasks
+from bcijax.ik.srmtp import LEVELS, IKModel, IKOutput, IKParams, SetTasks, saturate, select_mode, set_tasks
 
 INVERSE_ITERATIONS = 3
 
@@ -197,17 +197,16 @@ def _solve(model: IKModel, params: IKParams, active, tasks, levels, level_steps)
     return qdot
 
 
-def _violating(params, tasks, qdot):
-    rate = _mv(tasks.G, qdot)
-    near = tasks.sigma <= tasks.threshold
-    return (near & (rate < 0)) | (tasks.sigma + rate * params.dt_s < 0)
-
-
 def step(
-    model: IKModel, params: IKParams, q: jax.Array, p_target: jax.Array, R_target: jax.Array
+    model: IKModel,
+    params: IKParams,
+    q: jax.Array,
+    p_target: jax.Array,
+    R_target: jax.Array,
+    frame: tuple[jax.Array, jax.Array, jax.Array] | None = None,
 ) -> IKOutput:
     """:func:`bcijax.ik.srmtp.step` with the fast linear algebra; trailing batch axes allowed."""
-    p, R, J = kinematics.site_jacobian(model.kin, q, model.tool_site)
+    p, R, J = kinematics.site_jacobian(model.kin, q, model.tool_site) if frame is None else frame
     xdot_p = params.k_pos * (p_target - p)
     e_o = jnp.moveaxis(
         quaternion.orientation_error(
@@ -223,29 +222,12 @@ def step(
         level_steps = [_tmv(Jk, damped_solve(_gram(Jk), xk, params)) for Jk, xk in levels]
     else:
         level_steps = None
-    n_set = tasks.sigma.shape[0]
-
-    def solve(active):
-        return _solve(model, params, active, tasks, levels, level_steps)
-
-    def new_violations(active, qdot):
-        return _violating(params, tasks, qdot) & ~active
-
-    def more(carry):
-        count, active, qdot = carry
-        return (count < n_set) & jnp.any(new_violations(active, qdot))
-
-    def one_pass(carry):
-        count, active, qdot = carry
-        active = active | new_violations(active, qdot)
-        return count + 1, active, solve(active)
-
-    # mode selection as in srmtp.step; with batch axes a pass runs while any arm gains a task (an arm
-    # that gains none recomputes the same solution)
-    inactive = jnp.zeros(tasks.sigma.shape, bool)
-    _, active, qdot = jax.lax.while_loop(more, one_pass, (0, inactive, solve(inactive)))
-    vmax = jnp.asarray(model.vmax, q.dtype)[(...,) + (None,) * (q.ndim - 1)]
-    scale = jnp.maximum(1.0, jnp.max(jnp.abs(qdot) / vmax, axis=0))
-    qdot = jnp.where(jnp.all(jnp.isfinite(qdot), axis=0), qdot / scale, 0.0)  # never a NaN command
+    active, qdot = select_mode(
+        params,
+        tasks,
+        lambda a: _solve(model, params, a, tasks, levels, level_steps),
+        lambda v: _mv(tasks.G, v),
+    )
+    qdot = saturate(model, qdot)
     pos_error = jnp.sqrt(jnp.sum((p_target - p) ** 2, axis=0))
     return IKOutput(qdot, active, tasks.sigma, pos_error, jnp.sqrt(jnp.sum(e_o * e_o, axis=0)))

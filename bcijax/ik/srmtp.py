@@ -380,21 +380,59 @@ def _solve(model: IKModel, params: IKParams, active, tasks, levels, level_pinvs)
     return qdot
 
 
-def _violating(params, tasks, qdot):
-    rate = tasks.G @ qdot
+def select_mode(params: IKParams, tasks: SetTasks, solve, rate) -> tuple[jax.Array, jax.Array]:
+    """Mode selection (module docstring): ``(active, qdot)`` of the first admissible mode.
+
+    From the all-inactive mode, each pass activates every task that the current solution
+    ``solve(active)`` would violate, until a pass adds none (at most ``n_set`` passes, a
+    ``while_loop``). ``rate(qdot)`` is ``G qdot``. With batch axes a pass runs while any arm gains a
+    task; an arm that gains none recomputes the same solution.
+    """
+    n_set = tasks.sigma.shape[0]
     near = tasks.sigma <= tasks.threshold
-    return (near & (rate < 0)) | (tasks.sigma + rate * params.dt_s < 0)
+
+    def new_violations(active, qdot):
+        r = rate(qdot)
+        return ((near & (r < 0)) | (tasks.sigma + r * params.dt_s < 0)) & ~active
+
+    def more(carry):
+        count, active, qdot = carry
+        return (count < n_set) & jnp.any(new_violations(active, qdot))
+
+    def one_pass(carry):
+        count, active, qdot = carry
+        active = active | new_violations(active, qdot)
+        return count + 1, active, solve(active)
+
+    inactive = jnp.zeros(tasks.sigma.shape, bool)
+    _, active, qdot = jax.lax.while_loop(more, one_pass, (0, inactive, solve(inactive)))
+    return active, qdot
+
+
+def saturate(model: IKModel, qdot: jax.Array) -> jax.Array:
+    """Scale ``qdot`` (nv, ...) as a whole to the velocity limits (direction kept); 0 if not finite."""
+    vmax = jnp.asarray(model.vmax, qdot.dtype)[(...,) + (None,) * (qdot.ndim - 1)]
+    scale = jnp.maximum(1.0, jnp.max(jnp.abs(qdot) / vmax, axis=0))
+    return jnp.where(jnp.all(jnp.isfinite(qdot), axis=0), qdot / scale, 0.0)  # never a NaN command
 
 
 def step(
-    model: IKModel, params: IKParams, q: jax.Array, p_target: jax.Array, R_target: jax.Array
+    model: IKModel,
+    params: IKParams,
+    q: jax.Array,
+    p_target: jax.Array,
+    R_target: jax.Array,
+    frame: tuple[jax.Array, jax.Array, jax.Array] | None = None,
 ) -> IKOutput:
-    """Joint velocities moving the tool towards ``(p_target, R_target)`` (world frame) under the set tasks."""
+    """Joint velocities moving the tool towards ``(p_target, R_target)`` (world frame) under the set tasks.
+
+    ``frame``: the tool's ``kinematics.site_jacobian`` at ``q``, when the caller has computed it.
+    """
     if model.solver == "cholesky":
         from bcijax.ik import fast  # the batched fast path (it imports this module)
 
-        return fast.step(model, params, q, p_target, R_target)
-    p, R, J = kinematics.site_jacobian(model.kin, q, model.tool_site)
+        return fast.step(model, params, q, p_target, R_target, frame)
+    p, R, J = kinematics.site_jacobian(model.kin, q, model.tool_site) if frame is None else frame
     J_p = J[:3]
     xdot_p = params.k_pos * (p_target - p)
     e_o = quaternion.orientation_error(R_target, R)
@@ -409,29 +447,10 @@ def step(
         ]
     else:  # the recursive law pseudo-inverts J_k N_{k-1}, which does
         level_pinvs = [None] * len(levels)
-    n_set = tasks.sigma.shape[0]
-
-    def solve(active):
-        return _solve(model, params, active, tasks, levels, level_pinvs)
-
-    def new_violations(active, qdot):
-        return _violating(params, tasks, qdot) & ~active
-
-    def more(carry):
-        count, active, qdot = carry
-        return (count < n_set) & jnp.any(new_violations(active, qdot))
-
-    def one_pass(carry):
-        count, active, qdot = carry
-        active = active | new_violations(active, qdot)
-        return count + 1, active, solve(active)
-
-    # mode selection: activate what the current solution would violate, until nothing new (<= n_set)
-    inactive = jnp.zeros(n_set, bool)
-    _, active, qdot = jax.lax.while_loop(more, one_pass, (0, inactive, solve(inactive)))
-    vmax = jnp.asarray(model.vmax, q.dtype)
-    scale = jnp.maximum(1.0, jnp.max(jnp.abs(qdot) / vmax))
-    qdot = jnp.where(jnp.all(jnp.isfinite(qdot)), qdot / scale, 0.0)  # never a NaN command
+    active, qdot = select_mode(
+        params, tasks, lambda a: _solve(model, params, a, tasks, levels, level_pinvs), lambda v: tasks.G @ v
+    )
+    qdot = saturate(model, qdot)
     return IKOutput(qdot, active, tasks.sigma, jnp.linalg.norm(p_target - p), jnp.linalg.norm(e_o))
 
 

@@ -20,9 +20,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.scipy.special import ndtri
 
+from bcijax.batch import map_chunked
 from bcijax.errors import InvalidParameter
 from bcijax.policies import errp
 from bcijax.users import errp_user
@@ -248,27 +248,6 @@ def episode_fn(config: EpisodeConfig):
     return jax.jit(functools.partial(online_episode, config))
 
 
-@functools.lru_cache(maxsize=32)
-def _batch_fn(config: EpisodeConfig, sub_batch: int):
-    """One jitted call over a batch: ``lax.map`` over sub-batches of ``sub_batch`` vmapped episodes.
-
-    Each sub-batch's early-exit loop stops when its own last episode converges, so a long episode
-    holds back only its sub-batch: 250 per sub-batch ran 10,000 episodes in 0.20 s against 0.32 s as
-    one vmapped batch (``docs/errp.md``).
-    """
-    one = jax.vmap(_summary_fn(config), in_axes=(None, None, None, 0, 0, 0))
-
-    @jax.jit
-    def run(params, user, tabs, goals, starts, keys):
-        def split(a):
-            return a.reshape(-1, sub_batch, *a.shape[1:])
-
-        out = jax.lax.map(lambda x: one(params, user, tabs, *x), (split(goals), split(starts), split(keys)))
-        return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), out)
-
-    return run
-
-
 def run_online(
     config: EpisodeConfig,
     params: errp.InferenceParams,
@@ -281,29 +260,22 @@ def run_online(
 ) -> EpisodeResult:
     """Summaries of one episode per (goal, start, key), as NumPy arrays.
 
-    Chunks of ``chunk_size`` episodes (rounded up to a multiple of ``sub_batch``) each make one jitted
-    call; the last chunk is padded by repeating its final episode, so every chunk reuses one compiled
-    executable.
+    One jitted call per chunk of ``chunk_size`` episodes (:func:`bcijax.batch.map_chunked`), inside it
+    ``lax.map`` over sub-batches of ``sub_batch``: each sub-batch's early-exit loop stops when its own
+    slowest episode converges (250 per sub-batch ran 10,000 episodes in 0.24 s against 0.34 s as one
+    vmapped batch, ``docs/errp.md``).
     """
     if config.log:
         raise InvalidParameter(
             "config.log", True, "run_online returns summaries only: use episode_fn for a log"
         )
-    for name, value in (("chunk_size", chunk_size), ("sub_batch", sub_batch)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise InvalidParameter(name, value, "must be a positive integer")
-    n = int(np.shape(goals)[0])
-    if n == 0 or np.shape(starts)[0] != n or np.shape(keys)[0] != n:
-        raise InvalidParameter("goals", n, "goals, starts and keys need the same non-zero length")
     tabs = tables(config, params)
-    sub = min(sub_batch, n)
-    size = -(-min(chunk_size, n) // sub) * sub
-    run = _batch_fn(config, sub)
-    pieces = []
-    for begin in range(0, n, size):
-        index = np.minimum(np.arange(begin, begin + size), n - 1)
-        chunk = [jnp.asarray(a)[index] for a in (goals, starts, keys)]
-        out = run(params, user, tabs, *chunk)
-        count = min(size, n - begin)
-        pieces.append(jax.tree.map(lambda a, count=count: np.asarray(a)[:count], out))
-    return jax.tree.map(lambda *parts: np.concatenate(parts), *pieces)
+    return map_chunked(
+        _summary_fn(config),
+        goals,
+        starts,
+        keys,
+        shared=(params, user, tabs),
+        chunk_size=chunk_size,
+        sub_batch=sub_batch,
+    )

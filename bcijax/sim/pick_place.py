@@ -145,11 +145,13 @@ def trial(config: TrialConfig, params: TrialParams, key: jax.Array) -> tuple[Tri
     def control(inner, command, mode_at_tick):
         policy, plant_state, minima = inner
         q = plant.position(plant_state)
-        p_ee, R_ee = pose(q)
+        frame = kinematics.site_jacobian(model.kin, q, model.tool_site)  # shared by the machine and the IK
+        p_ee, R_ee, _ = frame
         # a command decided in one mode is not applied after the machine has left that mode
         command = jnp.where(policy.mode == mode_at_tick, command, -1)
         policy = pick_place.step(params.policy, params.tasks, policy, command, p_ee, R_ee, dt_c)
-        out = srmtp.step(model, params.ik, q, policy.p_des_m, quaternion.to_matrix(policy.quat_des))
+        R_des = quaternion.to_matrix(policy.quat_des)
+        out = srmtp.step(model, params.ik, q, policy.p_des_m, R_des, frame)
         minima = jnp.minimum(minima, _set_task_minima(model, out.sigma))
         return (policy, plant.step(plant_state, out.qdot, dt_c), minima)
 

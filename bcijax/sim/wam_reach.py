@@ -54,6 +54,7 @@ from bcijax.errors import BcijaxError, InvalidParameter, broadcast_leaves, check
 from bcijax.ik import kinematics, quaternion, srmtp
 from bcijax.robots import TOOL_SITE, grid_cells, load_model, wam_experiment_limits
 from bcijax.sim import profile
+from bcijax.sim.plant import KINEMATIC
 
 #: Seed 001, Algorithms 1-2: the WAM's initial joint position (rad).
 INITIAL_Q_RAD = (0.0, 0.69, 0.0, 1.57, 0.0, -0.69, 0.0)
@@ -188,8 +189,8 @@ def move(
     """One profiled move of the pointer ``p_from -> p_to`` over ``move_s``, then a hold, ``steps`` steps.
 
     The IK tracks ``p_ref + v_ref / k_pos`` with the orientation :data:`R_POINT`; the plant is
-    ``q <- q + qdot dt_s``. ``steps`` is a static Python int. Returns the final ``q`` and the log
-    (``time_s`` starts at ``t0_s``).
+    :data:`bcijax.sim.plant.KINEMATIC`, ``q <- q + qdot dt_s``. ``steps`` is a static Python int.
+    Returns the final ``q`` and the log (``time_s`` starts at ``t0_s``).
     """
     dtype = params.dt_s.dtype
     R_target = jnp.asarray(R_POINT, dtype)
@@ -198,10 +199,10 @@ def move(
     def body(q, k):
         t = k * params.dt_s
         p_ref, v_ref, _ = profile.segment(p_from_m, p_to_m, t, params.move_s)
-        out = srmtp.step(model, params.ik, q, p_ref + v_ref / params.ik.k_pos, R_target)
-        p, _ = kinematics.site_pose(model.kin, q, model.tool_site)
-        log = ReachLog(t0_s + t, p_ref, p, q, jnp.min(out.sigma), out.ori_error)
-        return q + out.qdot * params.dt_s, log
+        frame = kinematics.site_jacobian(model.kin, q, model.tool_site)  # shared with the IK
+        out = srmtp.step(model, params.ik, q, p_ref + v_ref / params.ik.k_pos, R_target, frame)
+        log = ReachLog(t0_s + t, p_ref, frame[0], q, jnp.min(out.sigma), out.ori_error)
+        return KINEMATIC.step(q, out.qdot, params.dt_s), log
 
     return jax.lax.scan(body, jnp.asarray(q_rad, dtype), jnp.arange(steps, dtype=dtype))
 
