@@ -2,13 +2,14 @@
 
 Subpackages: :mod:`bcijax.filters` (MI evidence filters), :mod:`bcijax.users` (synthetic users),
 :mod:`bcijax.robots` (MJCF models and limits), :mod:`bcijax.ik` (kinematics and set-based IK),
-:mod:`bcijax.policies` (shared-control policies, next).
+:mod:`bcijax.policies` (shared-control policies: pick and place, ErrP goal inference), :mod:`bcijax.sim`
+(plants, pick-and-place trials, ErrP episodes, the WAM reaching task).
 Modules: :mod:`bcijax.commands`, :mod:`bcijax.protocols`, :mod:`bcijax.metrics`, :mod:`bcijax.stats`,
 :mod:`bcijax.batch`, :mod:`bcijax.errors`.
 """
 
 from bcijax import filters, users
-from bcijax.batch import map_chunked
+from bcijax.batch import map_chunked, map_pooled
 from bcijax.commands import REST, Command
 from bcijax.errors import BcijaxError, InvalidParameter, InvalidProbability, check_probabilities
 from bcijax.metrics import CommandMetrics, command_metrics
@@ -30,5 +31,6 @@ __all__ = [
     "filters",
     "intentions_from_segments",
     "map_chunked",
+    "map_pooled",
     "users",
 ]

@@ -3,7 +3,8 @@
 Library functions are written for one trial; :func:`map_chunked` vmaps such a function over the leading
 axis of its batched arguments (shared arguments are broadcast) and runs it in fixed-size chunks, so
 memory stays bounded and every chunk reuses one compiled executable (the last chunk is padded, never a
-new shape).
+new shape). :func:`map_pooled` runs episodes of varying length (init, step until done, finish) on a
+pool of vmapped lanes that take the next element as soon as theirs is done.
 """
 
 from __future__ import annotations
@@ -21,43 +22,13 @@ from bcijax.errors import InvalidParameter
 
 
 @functools.lru_cache(maxsize=64)
-def batched(
-    fn: Callable[..., Any], n_shared: int, n_batched: int, sub_batch: int | None = None
-) -> Callable[..., Any]:
-    """``jit(vmap(fn))`` over ``fn(*shared, *batched)``, cached so repeated calls share one compilation.
-
-    With ``sub_batch``, the jitted call runs ``lax.map`` over sub-batches of that many vmapped elements
-    (the batch length must be a multiple of it): a ``while_loop`` inside ``fn`` then stops per
-    sub-batch, when its own slowest element is done, instead of when the slowest of the whole batch is.
-    """
-    mapped = jax.vmap(fn, in_axes=(None,) * n_shared + (0,) * n_batched)
-    if sub_batch is None:
-        return jax.jit(mapped)
-
-    def run(*args):
-        shared, batch = args[:n_shared], args[n_shared:]
-        split = jax.tree.map(lambda a: a.reshape(-1, sub_batch, *a.shape[1:]), batch)
-        out = jax.lax.map(lambda b: mapped(*shared, *b), split)
-        return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), out)
-
-    return jax.jit(run)
+def batched(fn: Callable[..., Any], n_shared: int, n_batched: int) -> Callable[..., Any]:
+    """``jit(vmap(fn))`` over ``fn(*shared, *batched)``, cached so repeated calls share one compilation."""
+    return jax.jit(jax.vmap(fn, in_axes=(None,) * n_shared + (0,) * n_batched))
 
 
-def map_chunked(
-    fn: Callable[..., Any],
-    *batch: Any,
-    shared: Sequence[Any] = (),
-    chunk_size: int = 1024,
-    progress: str | None = None,
-    sub_batch: int | None = None,
-) -> Any:
-    """``fn(*shared, *element)`` for every element along axis 0 of the ``batch`` pytrees, as NumPy.
-
-    ``shared`` arguments (e.g. parameters common to all trials) are traced, not baked in, so new values
-    reuse the compiled function. The batch runs in chunks of ``chunk_size``, the last one padded by
-    repeating its final element. ``progress`` names a progress bar on stderr (``None``: no bar).
-    ``sub_batch`` (see :func:`batched`) rounds the chunk up to a multiple of it.
-    """
+def _batch_length(batch: Any) -> int:
+    """The common, non-zero leading axis of every leaf of ``batch``."""
     leaves = jax.tree.leaves(batch)
     if not leaves:
         raise InvalidParameter("batch", batch, "must contain at least one array with a leading batch axis")
@@ -67,20 +38,33 @@ def map_chunked(
             raise InvalidParameter(
                 "batch", np.shape(leaf), f"every leaf needs the same leading batch axis ({n})"
             )
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise InvalidParameter("chunk_size", chunk_size, "must be a positive integer")
     if n == 0:
         raise InvalidParameter("batch", n, "the batch must not be empty")
+    return n
 
-    if sub_batch is not None and (
-        isinstance(sub_batch, bool) or not isinstance(sub_batch, int) or sub_batch < 1
-    ):
-        raise InvalidParameter("sub_batch", sub_batch, "must be a positive integer or None")
+
+def _check_count(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InvalidParameter(name, value, "must be a positive integer")
+
+
+def map_chunked(
+    fn: Callable[..., Any],
+    *batch: Any,
+    shared: Sequence[Any] = (),
+    chunk_size: int = 1024,
+    progress: str | None = None,
+) -> Any:
+    """``fn(*shared, *element)`` for every element along axis 0 of the ``batch`` pytrees, as NumPy.
+
+    ``shared`` arguments (e.g. parameters common to all trials) are traced, not baked in, so new values
+    reuse the compiled function. The batch runs in chunks of ``chunk_size``, the last one padded by
+    repeating its final element. ``progress`` names a progress bar on stderr (``None``: no bar).
+    """
+    n = _batch_length(batch)
+    _check_count("chunk_size", chunk_size)
     size = min(chunk_size, n)
-    if sub_batch is not None:
-        sub_batch = min(sub_batch, size)
-        size = -(-size // sub_batch) * sub_batch
-    run = batched(fn, len(shared), len(batch), sub_batch)
+    run = batched(fn, len(shared), len(batch))
     pieces = []
     bar = tqdm(range(0, n, size), desc=progress, unit="chunk", disable=progress is None, leave=False)
     for start in bar:
@@ -88,5 +72,111 @@ def map_chunked(
         index = np.minimum(np.arange(start, start + size), stop - 1)
         chunk = jax.tree.map(lambda a, index=index: jnp.asarray(a)[index], batch)
         out = run(*shared, *chunk)
+        pieces.append(jax.tree.map(lambda a, count=stop - start: np.asarray(a)[:count], out))
+    return jax.tree.map(lambda *parts: np.concatenate(parts, axis=0), *pieces)
+
+
+@functools.lru_cache(maxsize=64)
+def pooled(
+    init: Callable[..., Any],
+    step: Callable[..., Any],
+    finish: Callable[..., Any],
+    n_shared: int,
+    lanes: int,
+    max_steps: int,
+    refill_every: int,
+) -> Callable[..., Any]:
+    """The jitted pool of :func:`map_pooled`: ``run(n_valid, *shared, *batch)``, cached per functions."""
+
+    def run(n_valid, *args):
+        shared, batch = args[:n_shared], args[n_shared:]
+        n = _batch_length(batch)
+        v_init = jax.vmap(lambda *el: init(*shared, *el))
+        v_step = jax.vmap(lambda *el_c: step(*shared, *el_c))
+        v_finish = jax.vmap(lambda *el_c: finish(*shared, *el_c))
+
+        def load(index):
+            element = jax.tree.map(lambda a: a[jnp.minimum(index, n - 1)], batch)
+            return element, v_init(*element)
+
+        def pick(mask, new, old):
+            return jax.tree.map(
+                lambda x, y: jnp.where(mask.reshape(-1, *(1,) * (x.ndim - 1)), x, y), new, old
+            )
+
+        def advance(lane, _):  # one step of every lane; a finished lane holds its carry
+            element, carry, done, t = lane
+            new_carry, new_done = v_step(*element, carry)
+            carry = pick(done, carry, new_carry)
+            t = t + (~done).astype(jnp.int32)
+            return (element, carry, done | new_done | (t >= max_steps), t), None
+
+        def refill(pool):  # results of the finished lanes out, the next elements in
+            index, element, carry, done, t, taken, out = pool
+            (element, carry, done, t), _ = jax.lax.scan(
+                advance, (element, carry, done, t), None, length=refill_every
+            )
+            finished = done & (index < n_valid)
+            slot = jnp.where(finished, index, n)  # row n: a scratch row for the others
+            out = jax.tree.map(lambda o, r: o.at[slot].set(r), out, v_finish(*element, carry))
+            index = jnp.where(finished, taken + jnp.cumsum(finished, dtype=jnp.int32) - 1, index)
+            new_element, new_carry = load(index)
+            element, carry = pick(finished, new_element, element), pick(finished, new_carry, carry)
+            done, t = done & ~finished, jnp.where(finished, 0, t)
+            return index, element, carry, done, t, taken + jnp.sum(finished, dtype=jnp.int32), out
+
+        index = jnp.arange(lanes, dtype=jnp.int32)
+        element, carry = load(index)
+        shapes = jax.eval_shape(v_finish, *element, carry)
+        out = jax.tree.map(lambda s: jnp.zeros((n + 1, *s.shape[1:]), s.dtype), shapes)
+        start = (index, element, carry, index >= n_valid, jnp.zeros(lanes, jnp.int32), jnp.int32(lanes), out)
+        final = jax.lax.while_loop(lambda pool: jnp.any(pool[0] < n_valid), refill, start)
+        return jax.tree.map(lambda o: o[:n], final[-1])
+
+    return jax.jit(run)
+
+
+def map_pooled(
+    init: Callable[..., Any],
+    step: Callable[..., Any],
+    finish: Callable[..., Any],
+    *batch: Any,
+    shared: Sequence[Any] = (),
+    max_steps: int,
+    lanes: int = 256,
+    refill_every: int = 1,
+    chunk_size: int = 10_000,
+) -> Any:
+    """Run variable-length episodes, one per element along axis 0 of ``batch``, on a pool of ``lanes``
+    vmapped lanes that are refilled as their episodes end; the results as NumPy.
+
+    An episode is ``carry = init(*shared, *element)``, then ``carry, done = step(*shared, *element,
+    carry)`` until ``done`` (or ``max_steps`` steps), then ``finish(*shared, *element, carry)``. Where
+    one vmapped batch runs every element until the slowest one is done, the pool moves the next
+    element into a lane as soon as its episode ends (checked every ``refill_every`` steps), so the work
+    is about the total number of steps rather than the batch size times the longest episode. Elements
+    must not depend on each other or on the order they run in: each is a pure function of its own
+    element (e.g. its own PRNG key), so the result equals a plain vmap of the same episode.
+
+    Chunks of ``chunk_size`` elements (the last padded) reuse one compiled executable, as in
+    :func:`map_chunked`; padding elements are never run. A chunk smaller than ``lanes`` runs on one lane
+    per element.
+    """
+    n = _batch_length(batch)
+    for name, value in (
+        ("max_steps", max_steps),
+        ("lanes", lanes),
+        ("refill_every", refill_every),
+        ("chunk_size", chunk_size),
+    ):
+        _check_count(name, value)
+    size = min(chunk_size, n)
+    run = pooled(init, step, finish, len(shared), min(lanes, size), max_steps, refill_every)
+    pieces = []
+    for start in range(0, n, size):
+        stop = min(start + size, n)
+        index = np.minimum(np.arange(start, start + size), stop - 1)
+        chunk = jax.tree.map(lambda a, index=index: jnp.asarray(a)[index], batch)
+        out = run(jnp.int32(stop - start), *shared, *chunk)
         pieces.append(jax.tree.map(lambda a, count=stop - start: np.asarray(a)[:count], out))
     return jax.tree.map(lambda *parts: np.concatenate(parts, axis=0), *pieces)

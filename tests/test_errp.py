@@ -123,11 +123,15 @@ def test_batched_episodes_equal_one_at_a_time_and_the_log_is_consistent():
     log_cfg = ee.EpisodeConfig(strategy="greedy", max_actions=300, log=True)
     tabs = ee.tables(log_cfg, PARAMS)
     keys = jax.random.split(jax.random.PRNGKey(5), 256)
-    for i in (0, 7):
-        one, log = ee.episode_fn(log_cfg)(PARAMS, user, tabs, jnp.int32(goals[i]), jnp.int32(12), keys[i])
-        assert int(one.n_actions) == int(r.n_actions[i]) and int(one.inferred) == int(r.inferred[i])
-        assert int(np.sum(log.active)) == int(one.n_actions)
-        np.testing.assert_allclose(np.asarray(log.posterior).sum(-1), 1.0, atol=1e-5)
+    # the pooled batch against every episode run alone as its fixed-length scan (vmapped)
+    one, log = jax.vmap(lambda g, k: ee.episode_fn(log_cfg)(PARAMS, user, tabs, g, jnp.int32(12), k))(
+        jnp.asarray(goals), keys
+    )
+    for field in ee.EpisodeResult._fields:
+        np.testing.assert_array_equal(np.asarray(getattr(one, field)), getattr(r, field), err_msg=field)
+    assert len(np.unique(r.n_actions)) > 10  # episodes of many lengths shared the pool's lanes
+    np.testing.assert_array_equal(np.asarray(log.active).sum(-1), r.n_actions)
+    np.testing.assert_allclose(np.asarray(log.posterior).sum(-1), 1.0, atol=1e-5)
 
 
 def test_numpy_reference_episode_agrees_statistically():
@@ -152,3 +156,39 @@ def test_validation():
         ee.EpisodeConfig(strategy="oracle")
     with pytest.raises(InvalidParameter, match="n"):
         errp.grid_model(1)
+    with pytest.raises(InvalidParameter, match="max_actions"):
+        ee.EpisodeConfig(max_actions=0)
+    cfg, user, keys = (
+        _online("greedy"),
+        errp_user.errp_user_params(),
+        jax.random.split(jax.random.PRNGKey(0), 2),
+    )
+    with pytest.raises(InvalidParameter, match="goals"):
+        ee.run_online(cfg, PARAMS, user, jnp.array([3, 25]), jnp.array([12, 12]), keys)
+    with pytest.raises(InvalidParameter, match="starts"):
+        ee.run_online(cfg, PARAMS, user, jnp.array([3, 4]), jnp.array([12.0, 12.0]), keys)
+    with pytest.raises(InvalidParameter, match="log"):
+        ee.run_online(ee.EpisodeConfig(log=True), PARAMS, user, jnp.array([3, 4]), jnp.array([12, 12]), keys)
+
+
+def test_a_shorter_action_limit_truncates_the_same_episodes():
+    """max_actions 30 (not a multiple of the random-number block) runs the first 30 actions of the
+    300-action episodes: the same draws, cut off by the pool's step limit."""
+    user = errp_user.errp_user_params()
+    long, goals = _run("greedy", user, 256, 7)
+    rng_goals = jnp.asarray(goals, jnp.int32)
+    keys = jax.random.split(jax.random.PRNGKey(7), 256)
+    short = ee.run_online(
+        ee.EpisodeConfig(max_actions=30), PARAMS, user, rng_goals, jnp.full(256, 12, jnp.int32), keys
+    )
+    within = long.converged & (long.n_actions <= 30)
+    assert 0 < within.sum() < 256
+    np.testing.assert_array_equal(short.n_actions, np.minimum(long.n_actions, 30))
+    np.testing.assert_array_equal(short.converged, within)
+    np.testing.assert_array_equal(short.inferred[within], long.inferred[within])
+
+
+def test_first_argmax_is_numpy_argmax_with_ties():
+    x = np.random.default_rng(8).integers(0, 4, (500, 7)).astype(np.float32)  # many ties
+    x[0] = -np.inf
+    np.testing.assert_array_equal(np.asarray(errp.first_argmax(jnp.asarray(x))), np.argmax(x, axis=-1))

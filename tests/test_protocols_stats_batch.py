@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bcijax.batch import map_chunked
+from bcijax.batch import map_chunked, map_pooled
 from bcijax.commands import Command
 from bcijax.errors import InvalidParameter
 from bcijax.protocols import GILLINI_SEQUENCE, count_segments, intentions_from_segments
@@ -67,18 +67,71 @@ def test_map_chunked_equals_direct_and_compiles_once():
     assert len(traces) == 1
 
 
-def test_map_chunked_sub_batches_equal_one_vmap():
-    def fn(scale, x):  # a while_loop whose length depends on the element, as in the ErrP episodes
-        return jax.lax.while_loop(lambda c: c[0] < x, lambda c: (c[0] + 1, c[1] + scale), (0.0, 0.0))[1]
+def _count_up():  # an episode of x steps (capped by max_steps): adds scale per step, reports its steps
+    def init(scale, x):
+        return jnp.float32(0.0), jnp.int32(0)
 
-    x = np.array([3.0, 0.0, 7.0, 1.0, 2.0, 5.0, 4.0])
-    plain = map_chunked(fn, x, shared=(jnp.asarray(2.0),), chunk_size=7)
-    for sub in (2, 3, 7):  # 7 elements in sub-batches of 2 or 3: padded up to 8 or 9
-        out = map_chunked(fn, x, shared=(jnp.asarray(2.0),), chunk_size=7, sub_batch=sub)
-        np.testing.assert_allclose(out, plain)
-    np.testing.assert_allclose(plain, 2.0 * x)
-    with pytest.raises(InvalidParameter, match="sub_batch"):
-        map_chunked(fn, x, shared=(jnp.asarray(2.0),), sub_batch=0)
+    def step(scale, x, carry):
+        total, k = carry
+        return (total + scale, k + 1), k + 1 >= x
+
+    def finish(scale, x, carry):
+        return {"total": carry[0], "steps": carry[1], "x": x}
+
+    return init, step, finish
+
+
+COUNT_UP = _count_up()
+
+
+@pytest.mark.parametrize(
+    "lanes, refill_every, chunk_size", [(3, 1, 100), (3, 2, 100), (4, 1, 5), (50, 1, 100)]
+)
+def test_map_pooled_equals_each_episode_run_to_its_end(lanes, refill_every, chunk_size):
+    x = np.array([3, 1, 7, 1, 2, 12, 4, 9, 1, 6, 2, 5], np.float32)  # lengths; 12 is capped at 10
+    out = map_pooled(
+        *COUNT_UP,
+        x,
+        shared=(jnp.float32(2.0),),
+        max_steps=10,
+        lanes=lanes,
+        refill_every=refill_every,
+        chunk_size=chunk_size,
+    )
+    steps = np.minimum(x, 10)
+    np.testing.assert_array_equal(out["x"], x)  # every element once, in its own place
+    np.testing.assert_array_equal(out["steps"], steps)
+    np.testing.assert_allclose(out["total"], 2.0 * steps)
+
+
+def test_map_pooled_compiles_once_and_validates():
+    traces = []
+
+    def init(scale, x):
+        traces.append(1)
+        return jnp.float32(0.0)
+
+    def step(scale, x, total):
+        return total + scale, total + scale >= x
+
+    def finish(scale, x, total):
+        return total
+
+    x = np.arange(1.0, 8.0)
+    traced = []
+    for scale in (1.0, 0.5):  # a new shared value and a padded last chunk (7 = 3 + 3 + 1): one executable
+        out = map_pooled(
+            init, step, finish, x, shared=(jnp.float32(scale),), max_steps=50, lanes=2, chunk_size=3
+        )
+        np.testing.assert_allclose(out, np.ceil(x / scale) * scale)
+        traced.append(len(traces))
+    assert traced[0] > 0 and traced[1] == traced[0]
+    for name, bad in (("max_steps", 0), ("lanes", 0), ("refill_every", 1.5), ("chunk_size", True)):
+        kwargs = {"max_steps": 5, name: bad}
+        with pytest.raises(InvalidParameter, match=name):
+            map_pooled(init, step, finish, x, shared=(jnp.float32(1.0),), **kwargs)
+    with pytest.raises(InvalidParameter, match="leading batch axis"):
+        map_pooled(init, step, finish, x, np.zeros(3), max_steps=5)
 
 
 def test_map_chunked_validation():

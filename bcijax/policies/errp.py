@@ -200,6 +200,15 @@ def converged(params: InferenceParams, log_post: jax.Array) -> jax.Array:
     return (p_max >= params.conv_p) & (pair | ~params.pairwise)
 
 
+def first_argmax(x: jax.Array) -> jax.Array:
+    """``jnp.argmax`` over the last axis of a NaN-free ``x`` (the first index of the maximum), as two
+    plain reductions: XLA's CPU argmax is a two-operand reduction that cost 2x more in the episode
+    step (``docs/errp.md``)."""
+    top = jnp.max(x, axis=-1, keepdims=True)
+    index = jnp.arange(x.shape[-1], dtype=jnp.int32)
+    return jnp.minimum(jnp.min(jnp.where(x == top, index, x.shape[-1]), axis=-1), x.shape[-1] - 1)
+
+
 def select_action(
     strategy: str,
     params: InferenceParams,
@@ -222,16 +231,16 @@ def select_action(
         raise InvalidParameter("strategy", strategy, f"must be one of {STRATEGIES}")
     available = jnp.asarray(grid.available)[state]
     noise = uniforms[1:]
-    random_action = jnp.argmax(jnp.where(available, noise, -1.0))
+    random_action = first_argmax(jnp.where(available, noise, -1.0))
     if strategy == "random":
         return random_action.astype(jnp.int32)
     if strategy == "greedy":
         # the most probable goal, ties broken at random (a cheap shuffle of the exploration draw)
         tie_break = 0.0 if priority is None else 1e-6 * priority
-        best_goal = jnp.argmax(log_post + tie_break)
+        best_goal = first_argmax(log_post + tie_break)
         q = Q.reshape(-1, Q.shape[-1])[best_goal * Q.shape[1] + state]  # one row gather
         optimal = q >= jnp.max(q) - 1e-6
-        greedy = jnp.argmax(jnp.where(optimal & available, noise, -1.0))
+        greedy = first_argmax(jnp.where(optimal & available, noise, -1.0))
         explore = uniforms[0] < params.epsilon
         return jnp.where(explore, random_action, greedy).astype(jnp.int32)
     # infomax: binary decoder decision with the assumed rates
@@ -246,4 +255,4 @@ def select_action(
         return evidence * -jnp.sum(jnp.exp(log_cond) * log_cond, axis=0)
 
     score = expected_entropy(obs_c) + expected_entropy(1 - obs_c)
-    return jnp.argmin(jnp.where(available, score + 1e-6 * noise, jnp.inf)).astype(jnp.int32)
+    return first_argmax(jnp.where(available, -(score + 1e-6 * noise), -jnp.inf)).astype(jnp.int32)

@@ -22,12 +22,12 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import ndtri
 
-from bcijax.batch import map_chunked
+from bcijax.batch import map_pooled
 from bcijax.errors import InvalidParameter
 from bcijax.policies import errp
 from bcijax.users import errp_user
 
-#: Actions per block of the early-exit loop (summaries stop a block after the batch has converged).
+#: Actions per random-number block: one threefry draw seeds a counter-based hash for a block's numbers.
 BLOCK = 20
 
 
@@ -47,23 +47,32 @@ class EpisodeConfig:
             raise InvalidParameter("strategy", self.strategy, f"must be one of {errp.STRATEGIES}")
         if self.labelling not in errp.LABELLINGS:
             raise InvalidParameter("labelling", self.labelling, f"must be one of {errp.LABELLINGS}")
-        if not isinstance(self.max_actions, int) or self.max_actions < 1 or self.max_actions % BLOCK:
-            raise InvalidParameter("max_actions", self.max_actions, f"must be a positive multiple of {BLOCK}")
+        if (
+            isinstance(self.max_actions, bool)
+            or not isinstance(self.max_actions, int)
+            or self.max_actions < 1
+        ):
+            raise InvalidParameter("max_actions", self.max_actions, "must be a positive integer")
+
+    @property
+    def n_blocks(self) -> int:
+        return -(-self.max_actions // BLOCK)
 
 
 class Tables(NamedTuple):
     Q: jax.Array  # (G, S, A) optimal Q-values per goal (-inf: unavailable)
     p_corr: jax.Array  # (G, S, A) the device's P_i(correct | s, a)
     optimal: jax.Array  # (G, S, A) bool, the action is optimal for goal i (the user's true label)
+    p_corr_rows: jax.Array  # (S * A, G) p_corr with one contiguous row per (state, action)
 
 
 @functools.partial(jax.jit, static_argnums=0)
 def tables(config: EpisodeConfig, params: errp.InferenceParams) -> Tables:
     grid = errp.grid_model(config.n)
     Q = errp.q_values(grid, params)
-    return Tables(
-        Q, errp.p_correct(Q, params.tau, config.labelling), errp.p_correct(Q, params.tau, "optimal") > 0
-    )
+    p_corr = errp.p_correct(Q, params.tau, config.labelling)
+    optimal = errp.p_correct(Q, params.tau, "optimal") > 0
+    return Tables(Q, p_corr, optimal, p_corr.reshape(p_corr.shape[0], -1).T)
 
 
 class EpisodeResult(NamedTuple):
@@ -92,24 +101,89 @@ def _hash32(x: jax.Array) -> jax.Array:
     return x ^ (x >> 16)
 
 
-def block_draws(key: jax.Array, block: jax.Array, dtype) -> jax.Array:
-    """(BLOCK, 8) random numbers of actions ``block * BLOCK ...``: per action 6 uniforms for the device,
-    a uniform (misjudgement) and a normal (decoder score noise) for the user.
+def block_seeds(key: jax.Array, n_blocks: int) -> jax.Array:
+    """(n_blocks,) uint32: one threefry draw per block of :data:`BLOCK` actions of an episode."""
+    return jax.vmap(lambda i: jax.random.bits(jax.random.fold_in(key, i), (), jnp.uint32))(
+        jnp.arange(n_blocks)
+    )
 
-    One threefry draw per block seeds a counter-based hash for the block's 160 numbers: threefry for
+
+def action_draws(seeds: jax.Array, t: jax.Array, dtype) -> jax.Array:
+    """(8,) random numbers of action ``t`` of an episode with block seeds ``seeds``: 6 uniforms for the
+    device, a uniform (misjudgement) and a normal (decoder score noise) for the user.
+
+    The block's seed goes through a counter-based hash of the action's place in the block: threefry for
     every number cost more than the whole inference step on this CPU (0.16 s of 0.45 s for 10,000
     episodes). The normal is ``Phi^-1`` of a uniform.
     """
-    seed = jax.random.bits(jax.random.fold_in(key, block), (), jnp.uint32)
-    counter = jnp.arange(BLOCK * 8, dtype=jnp.uint32).reshape(BLOCK, 8)
-    bits = _hash32(seed ^ _hash32(counter * jnp.uint32(0x9E3779B9) + jnp.uint32(1)))
+    counter = (t % BLOCK).astype(jnp.uint32) * jnp.uint32(8) + jnp.arange(8, dtype=jnp.uint32)
+    bits = _hash32(seeds[t // BLOCK] ^ _hash32(counter * jnp.uint32(0x9E3779B9) + jnp.uint32(1)))
     u = ((bits >> 8).astype(dtype) + 0.5) * (1.0 / (1 << 24))  # in (0, 1)
-    return u.at[:, 7].set(ndtri(u[:, 7]))
+    return u.at[7].set(ndtri(u[7]))
 
 
 def goal_priority(key: jax.Array, n_goals: int, dtype) -> jax.Array:
     """Per-episode tie-breaks between equally probable goals (``errp.select_action``'s ``priority``)."""
     return jax.random.uniform(jax.random.fold_in(key, 1_000_003), (n_goals,), dtype)
+
+
+class EpisodeInputs(NamedTuple):
+    """What one online episode draws from its key, before its first action."""
+
+    seeds: jax.Array  # (n_blocks,) uint32, :func:`block_seeds`
+    priority: jax.Array  # (G,) :func:`goal_priority`
+
+
+def episode_inputs(config: EpisodeConfig, key: jax.Array, dtype) -> EpisodeInputs:
+    return EpisodeInputs(block_seeds(key, config.n_blocks), goal_priority(key, config.n * config.n, dtype))
+
+
+class Step(NamedTuple):
+    """One action of Algorithm 2 and what follows from it."""
+
+    action: jax.Array  # () int32
+    decoder_p: jax.Array  # () p(c | x)
+    correct: jax.Array  # () bool, the true label
+    state: jax.Array  # () int32, the state after the action
+    log_post: jax.Array  # (G,) the posterior after the update
+    converged: jax.Array  # () bool, the criterion holds on that posterior
+
+
+def act(
+    config: EpisodeConfig,
+    params: errp.InferenceParams,
+    user: errp_user.ErrPUserParams,
+    tabs: Tables,
+    goal: jax.Array,
+    state: jax.Array,
+    log_post: jax.Array,
+    inputs: EpisodeInputs,
+    t: jax.Array,
+) -> Step:
+    """Action ``t`` of an episode towards the true ``goal``: select, label, decode, update (eq. 3)."""
+    grid = errp.grid_model(config.n)
+    n_act = len(errp.ACTIONS)
+    u = action_draws(inputs.seeds, t, log_post.dtype)
+    a = errp.select_action(
+        config.strategy, params, grid, tabs.Q, tabs.p_corr, log_post, state, u[:6], inputs.priority
+    )
+    sa = state * n_act + a
+    correct = tabs.optimal.reshape(-1)[goal * (grid.n * grid.n * n_act) + sa]
+    decoder_p, _ = errp_user.decode(user, errp_user.separations(user), correct, u[6], u[7])
+    log_post = errp.log_update(params, log_post, tabs.p_corr_rows[sa], decoder_p)
+    new_state = jnp.asarray(grid.next_state).reshape(-1)[sa]
+    return Step(a, decoder_p, correct, new_state, log_post, errp.converged(params, log_post))
+
+
+def _uniform_posterior(config: EpisodeConfig, dtype) -> jax.Array:
+    G = config.n * config.n
+    return jnp.full(G, -jnp.log(G), dtype)
+
+
+def _result(params: errp.InferenceParams, goal, log_post, count) -> EpisodeResult:
+    inferred = jnp.argmax(log_post).astype(jnp.int32)
+    done = errp.converged(params, log_post)  # the posterior stops changing once it holds
+    return EpisodeResult(done, count, inferred, done & (inferred == goal), jnp.exp(jnp.max(log_post)))
 
 
 def online_episode(
@@ -121,53 +195,25 @@ def online_episode(
     start: jax.Array,
     key: jax.Array,
 ) -> tuple[EpisodeResult, EpisodeLog | None]:
-    """Algorithm 2 for one true ``goal`` and ``start`` state (ints)."""
-    grid = errp.grid_model(config.n)
-    G = config.n * config.n
-    nxt = jnp.asarray(grid.next_state)
-    log_post0 = jnp.full(G, -jnp.log(G), params.tau.dtype)
+    """Algorithm 2 for one true ``goal`` and ``start`` state (ints): a ``lax.scan`` of ``max_actions``
+    actions with a done flag (after convergence nothing changes). Batches: :func:`run_online`."""
+    log_post0 = _uniform_posterior(config, params.tau.dtype)
+    inputs = episode_inputs(config, key, log_post0.dtype)
 
-    n_act = len(errp.ACTIONS)
-    p_corr_sa = tabs.p_corr.reshape(G, -1).T  # (S * A, G): one contiguous row per (state, action)
-    optimal_goal = tabs.optimal[goal].reshape(-1)  # (S * A,) the true labels for this episode's goal
-
-    def body(carry, u):
+    def body(carry, t):
         state, log_post, done, count = carry
-        a = errp.select_action(
-            config.strategy, params, grid, tabs.Q, tabs.p_corr, log_post, state, u[:6], priority
-        )
-        correct = optimal_goal[state * n_act + a]
-        decoder_p, _ = errp_user.decode(user, mu, correct, u[6], u[7])
-        new_post = errp.log_update(params, log_post, p_corr_sa[state * n_act + a], decoder_p)
+        step = act(config, params, user, tabs, goal, state, log_post, inputs, t)
         active = ~done
-        log_post = jnp.where(active, new_post, log_post)
-        new_state = jnp.where(active, nxt[state, a], state)
+        log_post = jnp.where(active, step.log_post, log_post)
+        new_state = jnp.where(active, step.state, state)
         count = count + active.astype(jnp.int32)
-        done = done | errp.converged(params, log_post)
-        out = (new_state, jnp.exp(log_post), a, decoder_p, correct, active) if config.log else None
-        return (new_state, log_post, done, count), out
-
-    mu = errp_user.separations(user)
-    priority = goal_priority(key, G, log_post0.dtype)
+        done = done | step.converged
+        out = (new_state, jnp.exp(log_post), step.action, step.decoder_p, step.correct, active)
+        return (new_state, log_post, done, count), out if config.log else None
 
     init = (jnp.asarray(start, jnp.int32), log_post0, jnp.asarray(False), jnp.asarray(0, jnp.int32))
-    if config.log:  # the same draws as the blocks below
-        n_blocks = config.max_actions // BLOCK
-        every = jax.vmap(lambda i: block_draws(key, i, log_post0.dtype))(jnp.arange(n_blocks))
-        (_, log_post, done, count), out = jax.lax.scan(body, init, every.reshape(config.max_actions, 8))
-    else:  # blocks of BLOCK actions until converged: a batch stops when its last episode converges
-
-        def run_block(c):
-            i, carry = c
-            return i + 1, jax.lax.scan(body, carry, block_draws(key, i, log_post0.dtype))[0]
-
-        def more(c):
-            i, carry = c
-            return (i < config.max_actions // BLOCK) & ~carry[2]
-
-        _, (_, log_post, done, count) = jax.lax.while_loop(more, run_block, (0, init))
-    inferred = jnp.argmax(log_post).astype(jnp.int32)
-    result = EpisodeResult(done, count, inferred, done & (inferred == goal), jnp.exp(jnp.max(log_post)))
+    (_, log_post, _, count), out = jax.lax.scan(body, init, jnp.arange(config.max_actions))
+    result = _result(params, goal, log_post, count)
     if not config.log:
         return result, None
     states, post, actions, decoder_p, correct, active = out
@@ -235,17 +281,32 @@ def offline_run(
 
 
 @functools.lru_cache(maxsize=32)
-def _summary_fn(config: EpisodeConfig):
-    def run(params, user, tabs, goal, start, key):
-        return online_episode(config, params, user, tabs, goal, start, key)[0]
+def _pool_fns(config: EpisodeConfig):
+    """The episode as :func:`bcijax.batch.map_pooled`'s init, step and finish (cached: one compilation)."""
 
-    return run
+    def init(params, user, tabs, goal, start, inputs):
+        return jnp.asarray(start, jnp.int32), _uniform_posterior(config, params.tau.dtype), jnp.int32(0)
+
+    def step(params, user, tabs, goal, start, inputs, carry):
+        state, log_post, count = carry
+        s = act(config, params, user, tabs, goal, state, log_post, inputs, count)
+        return (s.state, s.log_post, count + 1), s.converged
+
+    def finish(params, user, tabs, goal, start, inputs, carry):
+        return _result(params, goal, carry[1], carry[2])
+
+    return init, step, finish
 
 
 @functools.lru_cache(maxsize=32)
 def episode_fn(config: EpisodeConfig):
     """``jit(online_episode)`` for one config, cached."""
     return jax.jit(functools.partial(online_episode, config))
+
+
+@functools.partial(jax.jit, static_argnums=(0, 2))
+def _inputs(config: EpisodeConfig, keys: jax.Array, dtype) -> EpisodeInputs:
+    return jax.vmap(lambda k: episode_inputs(config, k, dtype))(keys)
 
 
 def run_online(
@@ -256,26 +317,33 @@ def run_online(
     starts: jax.Array,
     keys: jax.Array,
     chunk_size: int = 10_000,
-    sub_batch: int = 250,
+    lanes: int = 512,
 ) -> EpisodeResult:
-    """Summaries of one episode per (goal, start, key), as NumPy arrays.
-
-    One jitted call per chunk of ``chunk_size`` episodes (:func:`bcijax.batch.map_chunked`), inside it
-    ``lax.map`` over sub-batches of ``sub_batch``: each sub-batch's early-exit loop stops when its own
-    slowest episode converges (250 per sub-batch ran 10,000 episodes in 0.24 s against 0.34 s as one
-    vmapped batch, ``docs/errp.md``).
+    """Summaries of one episode per (goal, start, key), as NumPy arrays: equal to
+    ``vmap(online_episode)``, computed on a pool of ``lanes`` episodes refilled as episodes converge
+    (:func:`bcijax.batch.map_pooled`), one jitted call per chunk of ``chunk_size`` episodes. 512 lanes
+    ran 10,000 episodes fastest on this 2-core CPU (``docs/errp.md``).
     """
     if config.log:
         raise InvalidParameter(
             "config.log", True, "run_online returns summaries only: use episode_fn for a log"
         )
+    G = config.n * config.n
+    goals, starts = jnp.asarray(goals), jnp.asarray(starts)
+    for name, value in (("goals", goals), ("starts", starts)):
+        if value.ndim != 1 or not jnp.issubdtype(value.dtype, jnp.integer):
+            raise InvalidParameter(name, value.shape, "must be a 1-D integer array of grid cells")
+        if value.size and (int(jnp.min(value)) < 0 or int(jnp.max(value)) >= G):
+            raise InvalidParameter(name, value, f"cells must lie in [0, {G})")
     tabs = tables(config, params)
-    return map_chunked(
-        _summary_fn(config),
+    inputs = _inputs(config, keys, params.tau.dtype)
+    return map_pooled(
+        *_pool_fns(config),
         goals,
         starts,
-        keys,
+        inputs,
         shared=(params, user, tabs),
+        max_steps=config.max_actions,
+        lanes=lanes,
         chunk_size=chunk_size,
-        sub_batch=sub_batch,
     )
