@@ -10,12 +10,14 @@ pool of vmapped lanes that take the next element as soon as theirs is done.
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 from tqdm.auto import tqdm
 
 from bcijax.errors import InvalidParameter
@@ -82,27 +84,46 @@ def pooled(
     step: Callable[..., Any],
     finish: Callable[..., Any],
     n_shared: int,
+    n_batched: int,
     lanes: int,
     max_steps: int,
     refill_every: int,
+    n_devices: int = 1,
+    lanes_last: bool = False,
 ) -> Callable[..., Any]:
-    """The jitted pool of :func:`map_pooled`: ``run(n_valid, *shared, *batch)``, cached per functions."""
+    """The jitted pool of :func:`map_pooled`: ``run(n_valid, *shared, *batch)``, cached per functions.
+
+    With ``n_devices`` > 1 the batch's leading axis is split evenly across the first ``n_devices``
+    local devices (``shard_map``), each running its own pool on its part; ``n_valid`` is then a
+    ``(n_devices,)`` array, the valid count of each part.
+    """
 
     def run(n_valid, *args):
         shared, batch = args[:n_shared], args[n_shared:]
         n = _batch_length(batch)
-        v_init = jax.vmap(lambda *el: init(*shared, *el))
-        v_step = jax.vmap(lambda *el_c: step(*shared, *el_c))
-        v_finish = jax.vmap(lambda *el_c: finish(*shared, *el_c))
+        if lanes_last:  # the functions take whole lanes, lane axis last
+            v_init = functools.partial(init, *shared)
+            v_step = functools.partial(step, *shared)
+            v_finish = lambda *el_c: jax.tree.map(  # noqa: E731
+                lambda r: jnp.moveaxis(r, -1, 0), finish(*shared, *el_c)
+            )
+        else:
+            v_init = jax.vmap(lambda *el: init(*shared, *el))
+            v_step = jax.vmap(lambda *el_c: step(*shared, *el_c))
+            v_finish = jax.vmap(lambda *el_c: finish(*shared, *el_c))
 
         def load(index):
             element = jax.tree.map(lambda a: a[jnp.minimum(index, n - 1)], batch)
+            if lanes_last:
+                element = jax.tree.map(lambda a: jnp.moveaxis(a, 0, -1), element)
             return element, v_init(*element)
 
-        def pick(mask, new, old):
-            return jax.tree.map(
-                lambda x, y: jnp.where(mask.reshape(-1, *(1,) * (x.ndim - 1)), x, y), new, old
-            )
+        def pick(mask, new, old):  # per lane: mask (lanes,) against the lane axis
+            def one(x, y):
+                m = mask if lanes_last else mask.reshape(-1, *(1,) * (x.ndim - 1))
+                return jnp.where(m, x, y)
+
+            return jax.tree.map(one, new, old)
 
         def advance(lane, _):  # one step of every lane; a finished lane holds its carry
             element, carry, done, t = lane
@@ -133,7 +154,19 @@ def pooled(
         final = jax.lax.while_loop(lambda pool: jnp.any(pool[0] < n_valid), refill, start)
         return jax.tree.map(lambda o: o[:n], final[-1])
 
-    return jax.jit(run)
+    if n_devices == 1:
+        return jax.jit(run)
+    mesh = Mesh(np.array(jax.local_devices()[:n_devices]), ("devices",))
+    split, whole = PartitionSpec("devices"), PartitionSpec()
+    return jax.jit(
+        jax.shard_map(
+            lambda n_valid, *args: run(n_valid[0], *args),
+            mesh=mesh,
+            in_specs=(split, *(whole,) * n_shared, *(split,) * n_batched),
+            out_specs=split,
+            check_vma=False,  # the pools share nothing: no collectives, a while_loop of its own each
+        )
+    )
 
 
 def map_pooled(
@@ -146,6 +179,8 @@ def map_pooled(
     lanes: int = 256,
     refill_every: int = 1,
     chunk_size: int = 10_000,
+    devices: int | None = None,
+    lanes_last: bool = False,
 ) -> Any:
     """Run variable-length episodes, one per element along axis 0 of ``batch``, on a pool of ``lanes``
     vmapped lanes that are refilled as their episodes end; the results as NumPy.
@@ -160,23 +195,71 @@ def map_pooled(
 
     Chunks of ``chunk_size`` elements (the last padded) reuse one compiled executable, as in
     :func:`map_chunked`; padding elements are never run. A chunk smaller than ``lanes`` runs on one lane
-    per element.
+    per element. ``devices`` (default: every local device, see :func:`use_cpu_cores`) splits each chunk
+    evenly, one pool of ``lanes`` per device, running in parallel.
+
+    ``lanes_last``: the three functions are written for a whole pool instead of one element, with the
+    lane axis last on every element leaf, carry leaf and result leaf (an element leaf ``(m,)`` arrives
+    as ``(m, lanes)``). On the CPU, reductions over a short axis of an episode (e.g. over goals) are
+    then vectorised across lanes, where a vmapped ``(lanes, m)`` layout reduces along rows.
+
+    The results equal each episode run alone up to float rounding: XLA may order a reduction
+    differently for a pool than for one episode, and pools of different sizes.
     """
     n = _batch_length(batch)
+    n_devices = jax.local_device_count() if devices is None else devices
     for name, value in (
         ("max_steps", max_steps),
         ("lanes", lanes),
         ("refill_every", refill_every),
         ("chunk_size", chunk_size),
+        ("devices", n_devices),
     ):
         _check_count(name, value)
-    size = min(chunk_size, n)
-    run = pooled(init, step, finish, len(shared), min(lanes, size), max_steps, refill_every)
+    if not isinstance(lanes_last, bool):
+        raise InvalidParameter("lanes_last", lanes_last, "must be True or False")
+    if n_devices > jax.local_device_count():
+        raise InvalidParameter("devices", devices, f"at most the {jax.local_device_count()} local devices")
+    n_devices = min(n_devices, n)
+    part = -(-min(chunk_size, n) // n_devices)  # elements per device and chunk
+    size = part * n_devices
+    run = pooled(
+        init,
+        step,
+        finish,
+        len(shared),
+        len(batch),
+        min(lanes, part),
+        max_steps,
+        refill_every,
+        n_devices,
+        lanes_last,
+    )
     pieces = []
     for start in range(0, n, size):
         stop = min(start + size, n)
         index = np.minimum(np.arange(start, start + size), stop - 1)
         chunk = jax.tree.map(lambda a, index=index: jnp.asarray(a)[index], batch)
-        out = run(jnp.int32(stop - start), *shared, *chunk)
+        valid = np.clip(stop - start - part * np.arange(n_devices), 0, part).astype(np.int32)
+        out = run(jnp.asarray(valid if n_devices > 1 else valid[0]), *shared, *chunk)
         pieces.append(jax.tree.map(lambda a, count=stop - start: np.asarray(a)[:count], out))
     return jax.tree.map(lambda *parts: np.concatenate(parts, axis=0), *pieces)
+
+
+def use_cpu_cores(n: int | None = None) -> int:
+    """Expose ``n`` CPU cores (default: all) as ``n`` JAX CPU devices, so that :func:`map_pooled` runs one
+    pool per core; returns the device count. XLA runs one small-array computation on one core, so a
+    single device leaves the other cores idle.
+
+    Call it before JAX first runs anything (it sets ``jax_num_cpu_devices``, which is read when the
+    backend starts); afterwards, or with a GPU or TPU backend, it changes nothing. The command line
+    (``bcijax``) and the ErrP benchmark call it.
+    """
+    count = (os.cpu_count() or 1) if n is None else n
+    _check_count("n", count)
+    if jax.config.jax_platforms in (None, "", "cpu"):
+        try:
+            jax.config.update("jax_num_cpu_devices", count)
+        except RuntimeError:  # the backend has started: keep its devices
+            pass
+    return jax.local_device_count()

@@ -1,35 +1,43 @@
 """ErrP online episodes: 10,000 episodes (5x5 grid, up to 300 actions) as one batched call vs a NumPy loop.
 
-    .venv/bin/python benchmarks/bench_errp.py [--episodes 10000] [--numpy-episodes 200] [--lanes 512 ...]
+    .venv/bin/python benchmarks/bench_errp.py [--episodes 10000] [--numpy-episodes 200]
+        [--lanes 256 ...] [--devices 1 2 ...] [--repeats 3]
 
 The same protocol (Algorithm 2, greedy strategy, the seed's mean online user 76.9% / 56.5%, default
-inference parameters, random goals from the centre) runs as one jitted call per lane count (bcijax's
-pool of vmapped lanes, ``run_online``) and as a plain NumPy loop over episodes
-(``bcijax.policies.errp_reference.online_episode``), in the same run. Each is timed ``--repeats``
-times, interleaved, and the best time is kept (this VM's speed drifts). The NumPy loop runs
-``--numpy-episodes`` episodes per repeat and its time is scaled per episode; both report actions per
-episode, so the work compared is the same. Compilation is reported separately.
+inference parameters, random goals from the centre) runs as one jitted call (``run_online``: a pool
+of vmapped lanes per CPU device) and as a NumPy loop over episodes
+(``bcijax.policies.errp_reference.online_episode``, written to be fast in NumPy), in the same run.
+Every (devices, lanes) pair and the loop are timed ``--repeats`` times, interleaved, keeping the best
+time (this VM's speed drifts). The loop runs ``--numpy-episodes`` episodes per repeat and its time is
+scaled per episode; both report actions per episode, so the work compared is the same. ``--devices``
+defaults to one device and every core (``bcijax.batch.use_cpu_cores``); the NumPy loop uses one core.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+from bcijax.batch import use_cpu_cores
 
-from bcijax.policies import errp, errp_reference
-from bcijax.sim import errp_episode as ee
-from bcijax.users import errp_user
+N_CORES = use_cpu_cores()  # before JAX starts its backend
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from bcijax.policies import errp, errp_reference  # noqa: E402
+from bcijax.sim import errp_episode as ee  # noqa: E402
+from bcijax.users import errp_user  # noqa: E402
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=10_000)
     parser.add_argument("--numpy-episodes", type=int, default=200)
-    parser.add_argument("--lanes", type=int, nargs="+", default=[512], help="pool sizes to time")
+    parser.add_argument("--lanes", type=int, nargs="+", default=[256], help="lanes per device")
+    parser.add_argument("--devices", type=int, nargs="+", default=sorted({1, N_CORES}))
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     n, m = args.episodes, args.numpy_episodes
@@ -40,46 +48,48 @@ def main() -> None:
     keys = jax.random.split(jax.random.PRNGKey(0), n)
     config = ee.EpisodeConfig(n=5, max_actions=300)
     Q = np.asarray(errp.q_values(errp.grid_model(5), params))
-    pc = errp_reference.p_correct(Q, float(params.tau))
+    ref_tables = errp_reference.reference_tables(Q, errp_reference.p_correct(Q, float(params.tau)), 5)
 
-    def ours(lanes):
-        return ee.run_online(config, params, user, goals, starts, keys, chunk_size=n, lanes=lanes)
+    def ours(devices, lanes):
+        return ee.run_online(config, params, user, goals, starts, keys, lanes=lanes, devices=devices)
 
     def numpy_loop():
-        return [
-            errp_reference.online_episode(rng, Q, pc, int(g), 12, 5, 0.769, 0.565)
-            for g in np.asarray(goals[:m])
-        ]
+        return [errp_reference.online_episode(rng, ref_tables, int(g), 12, 0.769, 0.565) for g in goals[:m]]
 
+    setups = [(d, lanes) for d in args.devices for lanes in args.lanes]
     first, results = {}, {}
-    for lanes in args.lanes:
+    for setup in setups:
         start = time.perf_counter()
-        results[lanes] = ours(lanes)
-        first[lanes] = time.perf_counter() - start
-    best = dict.fromkeys(args.lanes, np.inf)
+        results[setup] = ours(*setup)
+        first[setup] = time.perf_counter() - start
+    best = dict.fromkeys(setups, np.inf)
     numpy_best, ref_actions = np.inf, []
     for _ in range(args.repeats):
-        for lanes in args.lanes:
+        for setup in setups:
             start = time.perf_counter()
-            ours(lanes)
-            best[lanes] = min(best[lanes], time.perf_counter() - start)
+            ours(*setup)
+            best[setup] = min(best[setup], time.perf_counter() - start)
         start = time.perf_counter()
         ref = numpy_loop()
         numpy_best = min(numpy_best, time.perf_counter() - start)
         ref_actions += [k for _, k, _ in ref]
     numpy_total = numpy_best / m * n
 
-    print(f"{n} episodes, 5x5 grid, up to 300 actions (jax {jax.__version__}, CPU, best of {args.repeats})")
+    print(
+        f"{n} episodes, 5x5 grid, up to 300 actions (jax {jax.__version__}, CPU, {os.cpu_count()} cores, "
+        f"best of {args.repeats})"
+    )
     print("| | wall time | per episode | actions per episode | NumPy loop / this |")
     print("|---|---|---|---|---|")
-    for lanes in args.lanes:
-        t = best[lanes]
+    for setup in setups:
+        t, (devices, lanes) = best[setup], setup
         print(
-            f"| bcijax, one call, {lanes} lanes (compile + first call {first[lanes]:.1f} s) | {t:.3f} s | "
-            f"{t / n * 1e6:.1f} us | {np.mean(results[lanes].n_actions):.1f} | {numpy_total / t:.0f}x |"
+            f"| bcijax, one call, {devices} device(s) x {lanes} lanes (compile + first call "
+            f"{first[setup]:.1f} s) | {t:.3f} s | {t / n * 1e6:.1f} us | "
+            f"{np.mean(results[setup].n_actions):.1f} | {numpy_total / t:.0f}x |"
         )
     print(
-        f"| NumPy loop over episodes ({m} per repeat, scaled to {n}) | {numpy_total:.1f} s | "
+        f"| NumPy loop over episodes, one core ({m} per repeat, scaled to {n}) | {numpy_total:.1f} s | "
         f"{numpy_best / m * 1e6:.0f} us | {np.mean(ref_actions):.1f} | 1x |"
     )
 

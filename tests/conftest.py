@@ -7,3 +7,5 @@ kernel under test is jitted once per module (``lax.scan`` inside ``run``/``simul
 import jax
 
 jax.config.update("jax_enable_x64", True)
+# two CPU devices, so that pooled batches (bcijax.batch.map_pooled) also run split across devices
+jax.config.update("jax_num_cpu_devices", 2)

@@ -127,8 +127,10 @@ def test_batched_episodes_equal_one_at_a_time_and_the_log_is_consistent():
     one, log = jax.vmap(lambda g, k: ee.episode_fn(log_cfg)(PARAMS, user, tabs, g, jnp.int32(12), k))(
         jnp.asarray(goals), keys
     )
-    for field in ee.EpisodeResult._fields:
+    for field in ("converged", "n_actions", "inferred", "success"):
         np.testing.assert_array_equal(np.asarray(getattr(one, field)), getattr(r, field), err_msg=field)
+    # XLA's exp on differently sized batches can differ in the last bit
+    np.testing.assert_allclose(np.asarray(one.p_max), r.p_max, rtol=1e-6)
     assert len(np.unique(r.n_actions)) > 10  # episodes of many lengths shared the pool's lanes
     np.testing.assert_array_equal(np.asarray(log.active).sum(-1), r.n_actions)
     np.testing.assert_allclose(np.asarray(log.posterior).sum(-1), 1.0, atol=1e-5)
@@ -136,10 +138,10 @@ def test_batched_episodes_equal_one_at_a_time_and_the_log_is_consistent():
 
 def test_numpy_reference_episode_agrees_statistically():
     Q = np.asarray(errp.q_values(errp.grid_model(5), PARAMS))
-    pc = errp_reference.p_correct(Q, 1.0)
+    tables = errp_reference.reference_tables(Q, errp_reference.p_correct(Q, 1.0), 5)
     rng = np.random.default_rng(6)
     goals = rng.integers(0, 25, 200)
-    ref = [errp_reference.online_episode(rng, Q, pc, int(g), 12, 5, 0.769, 0.565) for g in goals]
+    ref = [errp_reference.online_episode(rng, tables, int(g), 12, 0.769, 0.565) for g in goals]
     r, _ = _run("greedy", errp_user.errp_user_params(), 256, 6)
     ours, theirs = np.mean(r.n_actions), np.mean([n for _, n, _ in ref])
     assert abs(ours - theirs) < 0.2 * theirs, (ours, theirs)
@@ -189,6 +191,30 @@ def test_a_shorter_action_limit_truncates_the_same_episodes():
 
 
 def test_first_argmax_is_numpy_argmax_with_ties():
-    x = np.random.default_rng(8).integers(0, 4, (500, 7)).astype(np.float32)  # many ties
-    x[0] = -np.inf
-    np.testing.assert_array_equal(np.asarray(errp.first_argmax(jnp.asarray(x))), np.argmax(x, axis=-1))
+    x = np.random.default_rng(8).integers(0, 4, (7, 500)).astype(np.float32)  # many ties
+    x[:, 0] = -np.inf
+    np.testing.assert_array_equal(np.asarray(errp.first_argmax(jnp.asarray(x))), np.argmax(x, axis=0))
+    assert int(errp.first_argmax(jnp.asarray(x[:, 1]))) == int(np.argmax(x[:, 1]))
+
+
+def test_an_action_on_a_batch_laid_out_last_equals_each_lane_alone():
+    """``act`` with lanes on trailing axes (the pools' layout) against vmapped single-episode calls."""
+    cfg, user = _online("infomax"), errp_user.errp_user_params()
+    tabs = ee.tables(cfg, PARAMS)
+    keys = jax.random.split(jax.random.PRNGKey(9), 64)
+    inputs = jax.vmap(lambda k: ee.episode_inputs(cfg, k, PARAMS.tau.dtype))(keys)
+    rng = np.random.default_rng(9)
+    goal, state, t = (jnp.asarray(rng.integers(0, hi, 64), jnp.int32) for hi in (25, 25, 300))
+    log_post = jax.nn.log_softmax(jnp.asarray(rng.normal(0, 3, (64, 25))), axis=-1)
+    for strategy in errp.STRATEGIES:
+        cfg = _online(strategy)
+        one = jax.vmap(lambda g, s, lp, i, k, cfg=cfg: ee.act(cfg, PARAMS, user, tabs, g, s, lp, i, k))(
+            goal, state, log_post, inputs, t
+        )
+        last = jax.jit(lambda g, s, lp, i, k, cfg=cfg: ee.act(cfg, PARAMS, user, tabs, g, s, lp, i, k))(
+            goal, state, log_post.T, jax.tree.map(lambda a: a.T, inputs), t
+        )
+        for field in ("action", "correct", "state", "converged"):
+            np.testing.assert_array_equal(getattr(last, field), getattr(one, field), err_msg=field)
+        np.testing.assert_allclose(last.decoder_p, one.decoder_p, rtol=1e-12)
+        np.testing.assert_allclose(last.log_post, one.log_post.T, rtol=1e-9, atol=1e-12)

@@ -69,7 +69,7 @@ def test_map_chunked_equals_direct_and_compiles_once():
 
 def _count_up():  # an episode of x steps (capped by max_steps): adds scale per step, reports its steps
     def init(scale, x):
-        return jnp.float32(0.0), jnp.int32(0)
+        return jnp.zeros_like(x), jnp.zeros_like(x, jnp.int32)
 
     def step(scale, x, carry):
         total, k = carry
@@ -88,20 +88,44 @@ COUNT_UP = _count_up()
     "lanes, refill_every, chunk_size", [(3, 1, 100), (3, 2, 100), (4, 1, 5), (50, 1, 100)]
 )
 def test_map_pooled_equals_each_episode_run_to_its_end(lanes, refill_every, chunk_size):
-    x = np.array([3, 1, 7, 1, 2, 12, 4, 9, 1, 6, 2, 5], np.float32)  # lengths; 12 is capped at 10
-    out = map_pooled(
-        *COUNT_UP,
-        x,
-        shared=(jnp.float32(2.0),),
-        max_steps=10,
-        lanes=lanes,
-        refill_every=refill_every,
-        chunk_size=chunk_size,
-    )
+    assert jax.local_device_count() == 2  # conftest
+    x = np.array([3, 1, 7, 1, 2, 12, 4, 9, 1, 6, 2, 5, 8], np.float32)  # lengths; 12 is capped at 10
     steps = np.minimum(x, 10)
-    np.testing.assert_array_equal(out["x"], x)  # every element once, in its own place
-    np.testing.assert_array_equal(out["steps"], steps)
-    np.testing.assert_allclose(out["total"], 2.0 * steps)
+    # count-up is elementwise, so the same functions serve one element or a pool with lanes last
+    for devices, lanes_last in ((1, False), (2, False), (1, True), (2, True)):
+        out = map_pooled(
+            *COUNT_UP,
+            x,
+            shared=(jnp.float32(2.0),),
+            max_steps=10,
+            lanes=lanes,
+            refill_every=refill_every,
+            chunk_size=chunk_size,
+            devices=devices,
+            lanes_last=lanes_last,
+        )
+        np.testing.assert_array_equal(out["x"], x)  # every element once, in its own place
+        np.testing.assert_array_equal(out["steps"], steps)
+        np.testing.assert_allclose(out["total"], 2.0 * steps)
+
+
+def test_map_pooled_lanes_last_hands_whole_lanes_with_the_lane_axis_last():
+    def init(v):  # v (3, lanes): the element's vector, lane axis last
+        assert v.ndim == 2 and v.shape[0] == 3
+        return jnp.zeros_like(v), jnp.zeros(v.shape[1], jnp.int32)
+
+    def step(v, carry):
+        acc, k = carry
+        return (acc + v, k + 1), k + 1 >= jnp.sum(v, axis=0)
+
+    def finish(v, carry):
+        return {"acc": carry[0], "k": carry[1]}
+
+    v = np.array([[1, 0, 2], [0, 1, 0], [3, 1, 1], [1, 1, 1], [0, 0, 4]], np.float32)  # 5 elements of (3,)
+    out = map_pooled(init, step, finish, v, max_steps=20, lanes=2, lanes_last=True, devices=2)
+    k = v.sum(axis=1)
+    np.testing.assert_array_equal(out["k"], k)
+    np.testing.assert_allclose(out["acc"], v * k[:, None])
 
 
 def test_map_pooled_compiles_once_and_validates():
@@ -126,7 +150,8 @@ def test_map_pooled_compiles_once_and_validates():
         np.testing.assert_allclose(out, np.ceil(x / scale) * scale)
         traced.append(len(traces))
     assert traced[0] > 0 and traced[1] == traced[0]
-    for name, bad in (("max_steps", 0), ("lanes", 0), ("refill_every", 1.5), ("chunk_size", True)):
+    bads = (("max_steps", 0), ("lanes", 0), ("refill_every", 1.5), ("chunk_size", True), ("devices", 3))
+    for name, bad in (*bads, ("lanes_last", 1)):
         kwargs = {"max_steps": 5, name: bad}
         with pytest.raises(InvalidParameter, match=name):
             map_pooled(init, step, finish, x, shared=(jnp.float32(1.0),), **kwargs)

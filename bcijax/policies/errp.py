@@ -183,30 +183,35 @@ def p_correct(Q: jax.Array, tau: jax.Array, labelling: str = "softmax") -> jax.A
 def log_update(
     params: InferenceParams, log_post: jax.Array, p_corr_sa: jax.Array, decoder_p: jax.Array
 ) -> jax.Array:
-    """Eq. 3 in log space: ``log_post`` (G,) and ``P_i(correct | s_t, a_t)`` (G,), decoder output p(c|x)."""
+    """Eq. 3 in log space: ``log_post`` (G, ...) and ``P_i(correct | s_t, a_t)`` (G, ...), decoder output
+    p(c|x) (...); trailing axes are batch axes."""
     likelihood = decoder_p * p_corr_sa + (1 - decoder_p) * (1 - p_corr_sa)
     log_post = log_post + jnp.log(jnp.maximum(likelihood, params.likelihood_floor))
-    top = jnp.max(log_post)  # finite: every term is floored
-    return log_post - (top + jnp.log(jnp.sum(jnp.exp(log_post - top))))
+    top = jnp.max(log_post, axis=0)  # finite: every term is floored
+    return log_post - (top + jnp.log(jnp.sum(jnp.exp(log_post - top), axis=0)))
 
 
 def converged(params: InferenceParams, log_post: jax.Array) -> jax.Array:
-    """The convergence criterion on the posterior (module docstring)."""
-    best = jnp.max(log_post)
-    tied = jnp.sum(log_post >= best) > 1
-    second = jnp.where(tied, best, jnp.max(jnp.where(log_post < best, log_post, -jnp.inf)))
+    """The convergence criterion on the posterior ``log_post`` (G, ...) (module docstring)."""
+    best = jnp.max(log_post, axis=0)
+    tied = jnp.sum(log_post >= best, axis=0) > 1
+    second = jnp.where(tied, best, jnp.max(jnp.where(log_post < best, log_post, -jnp.inf), axis=0))
     p_max = jnp.exp(best)
     pair = (best - second) >= jnp.log(params.pairwise_ratio)
     return (p_max >= params.conv_p) & (pair | ~params.pairwise)
 
 
 def first_argmax(x: jax.Array) -> jax.Array:
-    """``jnp.argmax`` over the last axis of a NaN-free ``x`` (the first index of the maximum), as two
-    plain reductions: XLA's CPU argmax is a two-operand reduction that cost 2x more in the episode
-    step (``docs/errp.md``)."""
-    top = jnp.max(x, axis=-1, keepdims=True)
-    index = jnp.arange(x.shape[-1], dtype=jnp.int32)
-    return jnp.minimum(jnp.min(jnp.where(x == top, index, x.shape[-1]), axis=-1), x.shape[-1] - 1)
+    """``jnp.argmax(x, axis=0)`` of a NaN-free ``x`` (the first index of the maximum) as two plain
+    reductions, int32: XLA's CPU argmax is a two-operand reduction, slower in the episode step."""
+    index = jnp.arange(x.shape[0], dtype=jnp.int32).reshape((-1,) + (1,) * (x.ndim - 1))
+    first = jnp.min(jnp.where(x == jnp.max(x, axis=0), index, x.shape[0]), axis=0)
+    return jnp.minimum(first, x.shape[0] - 1)
+
+
+def _leading(rows: jax.Array) -> jax.Array:
+    """Rows gathered for batched indices (..., K) -> (K, ...): the table's axis first."""
+    return jnp.moveaxis(rows, -1, 0)
 
 
 def select_action(
@@ -222,37 +227,38 @@ def select_action(
 ) -> jax.Array:
     """The next action (int32) at ``state`` under ``strategy`` ("greedy", "random", "infomax").
 
-    ``uniforms`` (6,) are U(0, 1) draws: the exploration draw, then one per action for random choices
-    and tie breaks (drawn outside, so that a whole episode's randomness is generated in one call).
-    ``priority`` (G,) in [0, 1) breaks ties between equally probable goals (e.g. at the uniform start):
-    draw it once per episode (an argmax alone would always favour the first cell).
+    ``Q`` and ``p_corr`` are the (G, S, A) tables, ``log_post`` (G, ...) the posterior and ``state``
+    (...) the state; trailing axes are batch axes, laid out so that XLA vectorises over them.
+    ``uniforms`` (6, ...) are U(0, 1) draws: the exploration draw, then one per action for random
+    choices and tie breaks (drawn outside, so that a whole episode's randomness is generated at once).
+    ``priority`` (G, ...) in [0, 1) breaks ties between equally probable goals (e.g. at the uniform
+    start): draw it once per episode (an argmax alone would always favour the first cell).
     """
     if strategy not in STRATEGIES:
         raise InvalidParameter("strategy", strategy, f"must be one of {STRATEGIES}")
-    available = jnp.asarray(grid.available)[state]
+    available = _leading(jnp.asarray(grid.available)[state])  # (A, ...)
     noise = uniforms[1:]
     random_action = first_argmax(jnp.where(available, noise, -1.0))
     if strategy == "random":
-        return random_action.astype(jnp.int32)
+        return random_action
     if strategy == "greedy":
         # the most probable goal, ties broken at random (a cheap shuffle of the exploration draw)
         tie_break = 0.0 if priority is None else 1e-6 * priority
         best_goal = first_argmax(log_post + tie_break)
-        q = Q.reshape(-1, Q.shape[-1])[best_goal * Q.shape[1] + state]  # one row gather
-        optimal = q >= jnp.max(q) - 1e-6
+        q = _leading(Q.reshape(-1, Q.shape[-1])[best_goal * Q.shape[1] + state])  # (A, ...), a row gather
+        optimal = q >= jnp.max(q, axis=0) - 1e-6
         greedy = first_argmax(jnp.where(optimal & available, noise, -1.0))
-        explore = uniforms[0] < params.epsilon
-        return jnp.where(explore, random_action, greedy).astype(jnp.int32)
+        return jnp.where(uniforms[0] < params.epsilon, random_action, greedy)
     # infomax: binary decoder decision with the assumed rates
-    P = p_corr[:, state, :]  # (G, A)
+    P = jnp.moveaxis(p_corr[:, state, :], -1, 1)  # (G, A, ...)
     obs_c = P * params.assumed_tpr + (1 - P) * (1 - params.assumed_tnr)  # p(decided correct | i, a)
     post = jnp.exp(log_post)[:, None]
 
-    def expected_entropy(likelihood):  # likelihood (G, A) of one observation
+    def expected_entropy(likelihood):  # likelihood (G, A, ...) of one observation
         joint = post * likelihood
-        evidence = jnp.sum(joint, axis=0)  # (A,)
+        evidence = jnp.sum(joint, axis=0)  # (A, ...)
         log_cond = jnp.log(jnp.maximum(joint, 1e-30)) - jnp.log(jnp.maximum(evidence, 1e-30))
         return evidence * -jnp.sum(jnp.exp(log_cond) * log_cond, axis=0)
 
     score = expected_entropy(obs_c) + expected_entropy(1 - obs_c)
-    return first_argmax(jnp.where(available, -(score + 1e-6 * noise), -jnp.inf)).astype(jnp.int32)
+    return first_argmax(jnp.where(available, -(score + 1e-6 * noise), -jnp.inf))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from statistics import NormalDist
+from typing import NamedTuple
 
 import numpy as np
 
@@ -56,13 +57,36 @@ def bayes_update(posterior: list[float], p_corr: list[float], decoder_p: float, 
     return [w / total for w in weights]
 
 
+class ReferenceTables(NamedTuple):
+    """What :func:`online_episode` looks up per action, built once per Q-table by :func:`reference_tables`."""
+
+    n: int
+    next_state: list[list[int]]  # [state][action]
+    available: list[list[int]]  # [state]: the actions that stay on the grid
+    optimal_actions: list[list[int]]  # [goal * S + state]: the available actions optimal for goal
+    optimal: list[bool]  # [(goal * S + state) * 5 + action]: the true label
+    p_corr_rows: np.ndarray  # (S * 5, G) P_i(correct | s, a), one contiguous row per (state, action)
+
+
+def reference_tables(Q: np.ndarray, p_corr: np.ndarray, n: int) -> ReferenceTables:
+    S = n * n
+    optimal = Q >= Q.max(axis=-1, keepdims=True) - 1e-6  # -inf (unavailable) is never optimal
+    next_state, available = [], []
+    for s in range(S):
+        r, c = divmod(s, n)
+        moves = [(r + dr) * n + c + dc if 0 <= r + dr < n and 0 <= c + dc < n else -1 for dr, dc in MOVES]
+        next_state.append([*(m if m >= 0 else s for m in moves), s])
+        available.append([a for a, m in enumerate(moves) if m >= 0] + [4])
+    optimal_actions = [[a for a in available[s] if optimal[g, s, a]] for g in range(S) for s in range(S)]
+    rows = np.ascontiguousarray(p_corr.reshape(S, S * 5).T)
+    return ReferenceTables(n, next_state, available, optimal_actions, optimal.ravel().tolist(), rows)
+
+
 def online_episode(
     rng: np.random.Generator,
-    Q: np.ndarray,
-    p_corr: np.ndarray,
+    tables: ReferenceTables,
     goal: int,
     start: int,
-    n: int,
     tpr: float,
     tnr: float,
     conv_p: float = 0.9,
@@ -70,28 +94,29 @@ def online_episode(
     floor: float = 1e-3,
     max_actions: int = 300,
 ) -> tuple[bool, int, int]:
-    """Algorithm 2 with the greedy strategy, one episode in NumPy: (converged, actions, inferred goal)."""
-    G = n * n
-    log_post = np.full(G, -math.log(G))
+    """Algorithm 2 with the greedy strategy, one episode in NumPy: (converged, actions, inferred goal).
+
+    Written to be fast in plain NumPy: the candidate actions are precomputed lists, a random choice is
+    one uniform draw, and the likelihood is ``(1 - p) + (2 p - 1) P`` on a contiguous row.
+    """
+    S = tables.n * tables.n
+    log_post = np.full(S, -math.log(S))
     mu_c, mu_e = (NormalDist().inv_cdf(min(rate, 1 - 1e-15)) for rate in (tpr, tnr))
-    optimal = Q >= Q.max(axis=-1, keepdims=True) - 1e-6
+    log_conv_p = math.log(conv_p)
     state = start
     for t in range(max_actions):
-        r, c = divmod(state, n)
-        avail = [0 <= r + dr < n and 0 <= c + dc < n for dr, dc in MOVES] + [True]
         if rng.random() < epsilon:
-            a = int(rng.choice([i for i in range(5) if avail[i]]))
+            candidates = tables.available[state]
         else:
-            best = int(np.argmax(log_post))
-            a = int(rng.choice([i for i in range(5) if avail[i] and optimal[best, state, i]]))
-        correct = bool(optimal[goal, state, a])
-        z = (mu_c if correct else -mu_e) + rng.normal()
+            candidates = tables.optimal_actions[int(np.argmax(log_post)) * S + state]
+        a = candidates[int(rng.random() * len(candidates))]
+        correct = tables.optimal[(goal * S + state) * 5 + a]
+        z = (mu_c if correct else -mu_e) + rng.standard_normal()
         decoder_p = 1 / (1 + math.exp(-(mu_c + mu_e) * z))
-        like = decoder_p * p_corr[:, state, a] + (1 - decoder_p) * (1 - p_corr[:, state, a])
+        like = (1 - decoder_p) + (2 * decoder_p - 1) * tables.p_corr_rows[state * 5 + a]
         log_post = log_post + np.log(np.maximum(like, floor))
         log_post -= np.logaddexp.reduce(log_post)
-        if a < 4:
-            state = (r + MOVES[a][0]) * n + c + MOVES[a][1]
-        if math.exp(log_post.max()) >= conv_p:
+        state = tables.next_state[state][a]
+        if log_post.max() >= log_conv_p:
             return True, t + 1, int(np.argmax(log_post))
     return False, max_actions, int(np.argmax(log_post))

@@ -63,16 +63,15 @@ class Tables(NamedTuple):
     Q: jax.Array  # (G, S, A) optimal Q-values per goal (-inf: unavailable)
     p_corr: jax.Array  # (G, S, A) the device's P_i(correct | s, a)
     optimal: jax.Array  # (G, S, A) bool, the action is optimal for goal i (the user's true label)
-    p_corr_rows: jax.Array  # (S * A, G) p_corr with one contiguous row per (state, action)
 
 
 @functools.partial(jax.jit, static_argnums=0)
 def tables(config: EpisodeConfig, params: errp.InferenceParams) -> Tables:
     grid = errp.grid_model(config.n)
     Q = errp.q_values(grid, params)
-    p_corr = errp.p_correct(Q, params.tau, config.labelling)
-    optimal = errp.p_correct(Q, params.tau, "optimal") > 0
-    return Tables(Q, p_corr, optimal, p_corr.reshape(p_corr.shape[0], -1).T)
+    return Tables(
+        Q, errp.p_correct(Q, params.tau, config.labelling), errp.p_correct(Q, params.tau, "optimal") > 0
+    )
 
 
 class EpisodeResult(NamedTuple):
@@ -108,18 +107,23 @@ def block_seeds(key: jax.Array, n_blocks: int) -> jax.Array:
     )
 
 
-def action_draws(seeds: jax.Array, t: jax.Array, dtype) -> jax.Array:
-    """(8,) random numbers of action ``t`` of an episode with block seeds ``seeds``: 6 uniforms for the
-    device, a uniform (misjudgement) and a normal (decoder score noise) for the user.
+def action_draws(seeds: jax.Array, t: jax.Array, dtype) -> tuple[jax.Array, jax.Array]:
+    """The random numbers of action ``t`` (...) of episodes with block seeds ``seeds`` (n_blocks, ...):
+    (7, ...) uniforms (6 for the device, then the user's misjudgement draw) and (...) normals (the
+    decoder score noise); trailing axes are batch axes.
 
     The block's seed goes through a counter-based hash of the action's place in the block: threefry for
     every number cost more than the whole inference step on this CPU (0.16 s of 0.45 s for 10,000
-    episodes). The normal is ``Phi^-1`` of a uniform.
+    episodes). The normal is ``Phi^-1`` of an eighth uniform, returned apart: written into the same
+    array, XLA evaluated ``Phi^-1`` for all eight entries.
     """
-    counter = (t % BLOCK).astype(jnp.uint32) * jnp.uint32(8) + jnp.arange(8, dtype=jnp.uint32)
-    bits = _hash32(seeds[t // BLOCK] ^ _hash32(counter * jnp.uint32(0x9E3779B9) + jnp.uint32(1)))
+    t = jnp.asarray(t)
+    seed = jnp.take_along_axis(seeds, (t // BLOCK)[None], axis=0)[0]
+    place = jnp.arange(8, dtype=jnp.uint32).reshape((8,) + (1,) * t.ndim)
+    counter = (t % BLOCK).astype(jnp.uint32) * jnp.uint32(8) + place
+    bits = _hash32(seed ^ _hash32(counter * jnp.uint32(0x9E3779B9) + jnp.uint32(1)))
     u = ((bits >> 8).astype(dtype) + 0.5) * (1.0 / (1 << 24))  # in (0, 1)
-    return u.at[7].set(ndtri(u[7]))
+    return u[:7], ndtri(u[7])
 
 
 def goal_priority(key: jax.Array, n_goals: int, dtype) -> jax.Array:
@@ -128,10 +132,10 @@ def goal_priority(key: jax.Array, n_goals: int, dtype) -> jax.Array:
 
 
 class EpisodeInputs(NamedTuple):
-    """What one online episode draws from its key, before its first action."""
+    """What one online episode draws from its key, before its first action (trailing batch axes)."""
 
-    seeds: jax.Array  # (n_blocks,) uint32, :func:`block_seeds`
-    priority: jax.Array  # (G,) :func:`goal_priority`
+    seeds: jax.Array  # (n_blocks, ...) uint32, :func:`block_seeds`
+    priority: jax.Array  # (G, ...) :func:`goal_priority`
 
 
 def episode_inputs(config: EpisodeConfig, key: jax.Array, dtype) -> EpisodeInputs:
@@ -139,14 +143,14 @@ def episode_inputs(config: EpisodeConfig, key: jax.Array, dtype) -> EpisodeInput
 
 
 class Step(NamedTuple):
-    """One action of Algorithm 2 and what follows from it."""
+    """One action of Algorithm 2 and what follows from it (trailing batch axes ``...``)."""
 
-    action: jax.Array  # () int32
-    decoder_p: jax.Array  # () p(c | x)
-    correct: jax.Array  # () bool, the true label
-    state: jax.Array  # () int32, the state after the action
-    log_post: jax.Array  # (G,) the posterior after the update
-    converged: jax.Array  # () bool, the criterion holds on that posterior
+    action: jax.Array  # (...) int32
+    decoder_p: jax.Array  # (...) p(c | x)
+    correct: jax.Array  # (...) bool, the true label
+    state: jax.Array  # (...) int32, the state after the action
+    log_post: jax.Array  # (G, ...) the posterior after the update
+    converged: jax.Array  # (...) bool, the criterion holds on that posterior
 
 
 def act(
@@ -160,30 +164,35 @@ def act(
     inputs: EpisodeInputs,
     t: jax.Array,
 ) -> Step:
-    """Action ``t`` of an episode towards the true ``goal``: select, label, decode, update (eq. 3)."""
+    """Action ``t`` of an episode towards the true ``goal``: select, label, decode, update (eq. 3).
+
+    ``goal``, ``state`` and ``t`` are (...), ``log_post`` (G, ...), ``inputs`` with trailing ``...``:
+    one episode, or a batch laid out batch-last (:func:`run_online`'s lanes).
+    """
     grid = errp.grid_model(config.n)
-    n_act = len(errp.ACTIONS)
-    u = action_draws(inputs.seeds, t, log_post.dtype)
+    G, n_act = config.n * config.n, len(errp.ACTIONS)
+    u, noise = action_draws(inputs.seeds, t, log_post.dtype)
     a = errp.select_action(
         config.strategy, params, grid, tabs.Q, tabs.p_corr, log_post, state, u[:6], inputs.priority
     )
     sa = state * n_act + a
-    correct = tabs.optimal.reshape(-1)[goal * (grid.n * grid.n * n_act) + sa]
-    decoder_p, _ = errp_user.decode(user, errp_user.separations(user), correct, u[6], u[7])
-    log_post = errp.log_update(params, log_post, tabs.p_corr_rows[sa], decoder_p)
+    correct = tabs.optimal.reshape(-1)[goal * (G * n_act) + sa]
+    decoder_p, _ = errp_user.decode(user, errp_user.separations(user), correct, u[6], noise)
+    log_post = errp.log_update(params, log_post, tabs.p_corr.reshape(G, -1)[:, sa], decoder_p)
     new_state = jnp.asarray(grid.next_state).reshape(-1)[sa]
     return Step(a, decoder_p, correct, new_state, log_post, errp.converged(params, log_post))
 
 
-def _uniform_posterior(config: EpisodeConfig, dtype) -> jax.Array:
+def _uniform_posterior(config: EpisodeConfig, dtype, batch: tuple[int, ...] = ()) -> jax.Array:
     G = config.n * config.n
-    return jnp.full(G, -jnp.log(G), dtype)
+    return jnp.full((G, *batch), -jnp.log(G), dtype)
 
 
 def _result(params: errp.InferenceParams, goal, log_post, count) -> EpisodeResult:
-    inferred = jnp.argmax(log_post).astype(jnp.int32)
+    inferred = errp.first_argmax(log_post)
     done = errp.converged(params, log_post)  # the posterior stops changing once it holds
-    return EpisodeResult(done, count, inferred, done & (inferred == goal), jnp.exp(jnp.max(log_post)))
+    p_max = jnp.exp(jnp.max(log_post, axis=0))
+    return EpisodeResult(done, count, inferred, done & (inferred == goal), p_max)
 
 
 def online_episode(
@@ -282,10 +291,13 @@ def offline_run(
 
 @functools.lru_cache(maxsize=32)
 def _pool_fns(config: EpisodeConfig):
-    """The episode as :func:`bcijax.batch.map_pooled`'s init, step and finish (cached: one compilation)."""
+    """The episode as :func:`bcijax.batch.map_pooled`'s init, step and finish on lanes laid out last
+    (cached: one compilation)."""
 
     def init(params, user, tabs, goal, start, inputs):
-        return jnp.asarray(start, jnp.int32), _uniform_posterior(config, params.tau.dtype), jnp.int32(0)
+        lanes = jnp.shape(goal)
+        zero = jnp.zeros(lanes, jnp.int32)
+        return start.astype(jnp.int32), _uniform_posterior(config, params.tau.dtype, lanes), zero
 
     def step(params, user, tabs, goal, start, inputs, carry):
         state, log_post, count = carry
@@ -317,12 +329,18 @@ def run_online(
     starts: jax.Array,
     keys: jax.Array,
     chunk_size: int = 10_000,
-    lanes: int = 512,
+    lanes: int = 256,
+    refill_every: int = 4,
+    devices: int | None = None,
 ) -> EpisodeResult:
-    """Summaries of one episode per (goal, start, key), as NumPy arrays: equal to
-    ``vmap(online_episode)``, computed on a pool of ``lanes`` episodes refilled as episodes converge
-    (:func:`bcijax.batch.map_pooled`), one jitted call per chunk of ``chunk_size`` episodes. 512 lanes
-    ran 10,000 episodes fastest on this 2-core CPU (``docs/errp.md``).
+    """Summaries of one episode per (goal, start, key), as NumPy arrays: ``vmap(online_episode)`` up to
+    float rounding, computed on pools of episodes (:func:`bcijax.batch.map_pooled`).
+
+    Each device (``devices``, default all; :func:`bcijax.batch.use_cpu_cores`) runs a pool of
+    ``lanes`` episodes laid out batch-last; every ``refill_every`` actions, lanes whose episode has
+    converged write their result and take the next episode. One jitted call per chunk of
+    ``chunk_size`` episodes. The defaults ran 10,000 episodes fastest on this 2-core CPU
+    (``docs/errp.md``).
     """
     if config.log:
         raise InvalidParameter(
@@ -345,5 +363,8 @@ def run_online(
         shared=(params, user, tabs),
         max_steps=config.max_actions,
         lanes=lanes,
+        refill_every=refill_every,
         chunk_size=chunk_size,
+        devices=devices,
+        lanes_last=True,
     )
