@@ -9,7 +9,7 @@ Modules: :mod:`bcijax.commands`, :mod:`bcijax.protocols`, :mod:`bcijax.metrics`,
 """
 
 from bcijax import filters, users
-from bcijax.batch import map_chunked, map_pooled
+from bcijax.batch import map_chunked, map_pooled, use_cpu_cores
 from bcijax.commands import REST, Command
 from bcijax.errors import BcijaxError, InvalidParameter, InvalidProbability, check_probabilities
 from bcijax.metrics import CommandMetrics, command_metrics
@@ -32,5 +32,6 @@ __all__ = [
     "intentions_from_segments",
     "map_chunked",
     "map_pooled",
+    "use_cpu_cores",
     "users",
 ]

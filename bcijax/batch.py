@@ -194,7 +194,8 @@ def map_pooled(
     element (e.g. its own PRNG key), so the result equals a plain vmap of the same episode.
 
     Chunks of ``chunk_size`` elements (the last padded) reuse one compiled executable, as in
-    :func:`map_chunked`; padding elements are never run. A chunk smaller than ``lanes`` runs on one lane
+    :func:`map_chunked`; the results of padding elements are discarded. A chunk smaller than ``lanes``
+    runs on one lane
     per element. ``devices`` (default: every local device, see :func:`use_cpu_cores`) splits each chunk
     evenly, one pool of ``lanes`` per device, running in parallel.
 
@@ -204,7 +205,8 @@ def map_pooled(
     then vectorised across lanes, where a vmapped ``(lanes, m)`` layout reduces along rows.
 
     The results equal each episode run alone up to float rounding: XLA may order a reduction
-    differently for a pool than for one episode, and pools of different sizes.
+    differently for a pool than for one episode, or for pools of different sizes. Where an episode
+    branches on a comparison of such sums, a rounding difference can change its path.
     """
     n = _batch_length(batch)
     n_devices = jax.local_device_count() if devices is None else devices

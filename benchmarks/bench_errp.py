@@ -1,7 +1,7 @@
 """ErrP online episodes: 10,000 episodes (5x5 grid, up to 300 actions) as one batched call vs a NumPy loop.
 
     .venv/bin/python benchmarks/bench_errp.py [--episodes 10000] [--numpy-episodes 200]
-        [--lanes 256 ...] [--devices 1 2 ...] [--repeats 3]
+        [--lanes 256 ...] [--devices 1 2 ...] [--repeats 5]
 
 The same protocol (Algorithm 2, greedy strategy, the seed's mean online user 76.9% / 56.5%, default
 inference parameters, random goals from the centre) runs as one jitted call (``run_online``: a pool
@@ -38,7 +38,7 @@ def main() -> None:
     parser.add_argument("--numpy-episodes", type=int, default=200)
     parser.add_argument("--lanes", type=int, nargs="+", default=[256], help="lanes per device")
     parser.add_argument("--devices", type=int, nargs="+", default=sorted({1, N_CORES}))
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     n, m = args.episodes, args.numpy_episodes
     params, user = errp.inference_params(), errp_user.errp_user_params()
@@ -49,12 +49,13 @@ def main() -> None:
     config = ee.EpisodeConfig(n=5, max_actions=300)
     Q = np.asarray(errp.q_values(errp.grid_model(5), params))
     ref_tables = errp_reference.reference_tables(Q, errp_reference.p_correct(Q, float(params.tau)), 5)
+    ref_goals = [int(g) for g in np.asarray(goals[:m])]
 
     def ours(devices, lanes):
         return ee.run_online(config, params, user, goals, starts, keys, lanes=lanes, devices=devices)
 
     def numpy_loop():
-        return [errp_reference.online_episode(rng, ref_tables, int(g), 12, 0.769, 0.565) for g in goals[:m]]
+        return [errp_reference.online_episode(rng, ref_tables, g, 12, 0.769, 0.565) for g in ref_goals]
 
     setups = [(d, lanes) for d in args.devices for lanes in args.lanes]
     first, results = {}, {}

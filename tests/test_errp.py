@@ -137,14 +137,39 @@ def test_batched_episodes_equal_one_at_a_time_and_the_log_is_consistent():
 
 
 def test_numpy_reference_episode_agrees_statistically():
+    """1,000 episodes each: mean actions and success rate within 4 standard errors of the difference."""
     Q = np.asarray(errp.q_values(errp.grid_model(5), PARAMS))
     tables = errp_reference.reference_tables(Q, errp_reference.p_correct(Q, 1.0), 5)
     rng = np.random.default_rng(6)
-    goals = rng.integers(0, 25, 200)
+    goals = rng.integers(0, 25, 1000)
     ref = [errp_reference.online_episode(rng, tables, int(g), 12, 0.769, 0.565) for g in goals]
-    r, _ = _run("greedy", errp_user.errp_user_params(), 256, 6)
-    ours, theirs = np.mean(r.n_actions), np.mean([n for _, n, _ in ref])
-    assert abs(ours - theirs) < 0.2 * theirs, (ours, theirs)
+    theirs_n = np.array([n for _, n, _ in ref], float)
+    theirs_ok = np.array([c and i == g for (c, _, i), g in zip(ref, goals, strict=True)], float)
+    r, _ = _run("greedy", errp_user.errp_user_params(), 1000, 6)
+    ours_n, ours_ok = r.n_actions.astype(float), r.success.astype(float)
+    for ours, theirs in ((ours_n, theirs_n), (ours_ok, theirs_ok)):
+        se = np.sqrt(ours.var(ddof=1) / ours.size + theirs.var(ddof=1) / theirs.size)
+        assert abs(ours.mean() - theirs.mean()) < 4 * se, (ours.mean(), theirs.mean(), se)
+    assert 0.6 < ours_ok.mean() < 0.9 and 25 < ours_n.mean() < 50  # the mean user: a real test above
+
+
+def test_ties_between_goals_are_broken_uniformly_in_float32():
+    """At a uniform float32 posterior every goal is the greedy target equally often; adding 1e-6 times a
+    uniform draw (the earlier tie-break) gives the first cells most ties at this magnitude."""
+    draws = jax.random.uniform(jax.random.PRNGKey(10), (25, 20_000), jnp.float32)
+    tied = jnp.full((25, 20_000), -np.log(25.0), jnp.float32)
+    picked = np.asarray(errp.random_among_best(tied, jnp.ones_like(tied, bool), draws))
+    counts = np.bincount(picked, minlength=25)
+    assert np.all(np.abs(counts - 800) < 4 * np.sqrt(800 * 0.96)), counts
+    biased = np.bincount(np.asarray(errp.first_argmax(tied + 1e-6 * draws)), minlength=25)
+    assert biased[0] > 2 * 800  # what the test above guards against
+    near = tied.at[3].add(-2e-6).at[7].add(-1.0)  # within the tolerance: tied; far below: never
+    picked = np.bincount(
+        np.asarray(errp.random_among_best(near, jnp.ones_like(tied, bool), draws)), minlength=25
+    )
+    assert picked[7] == 0 and picked[3] > 0.5 * 800
+    only = jnp.zeros((25, 20_000), bool).at[5].set(True).at[9].set(True)  # the mask restricts the choice
+    assert set(np.unique(np.asarray(errp.random_among_best(near, only, draws)))) == {5, 9}
 
 
 def test_validation():
@@ -198,14 +223,16 @@ def test_first_argmax_is_numpy_argmax_with_ties():
 
 
 def test_an_action_on_a_batch_laid_out_last_equals_each_lane_alone():
-    """``act`` with lanes on trailing axes (the pools' layout) against vmapped single-episode calls."""
-    cfg, user = _online("infomax"), errp_user.errp_user_params()
-    tabs = ee.tables(cfg, PARAMS)
+    """``act`` with lanes on trailing axes (the pools' layout) against vmapped single-episode calls, in
+    float32, with tied posteriors in half of the lanes."""
+    user = errp_user.errp_user_params(dtype=jnp.float32)
+    tabs = ee.tables(_online("greedy"), PARAMS)
     keys = jax.random.split(jax.random.PRNGKey(9), 64)
-    inputs = jax.vmap(lambda k: ee.episode_inputs(cfg, k, PARAMS.tau.dtype))(keys)
+    inputs = jax.vmap(lambda k: ee.episode_inputs(_online("greedy"), k, jnp.float32))(keys)
     rng = np.random.default_rng(9)
     goal, state, t = (jnp.asarray(rng.integers(0, hi, 64), jnp.int32) for hi in (25, 25, 300))
-    log_post = jax.nn.log_softmax(jnp.asarray(rng.normal(0, 3, (64, 25))), axis=-1)
+    log_post = jax.nn.log_softmax(jnp.asarray(rng.normal(0, 3, (64, 25)), jnp.float32), axis=-1)
+    log_post = log_post.at[::2].set(jnp.float32(-np.log(25.0)))  # uniform: every goal tied
     for strategy in errp.STRATEGIES:
         cfg = _online(strategy)
         one = jax.vmap(lambda g, s, lp, i, k, cfg=cfg: ee.act(cfg, PARAMS, user, tabs, g, s, lp, i, k))(
@@ -214,7 +241,42 @@ def test_an_action_on_a_batch_laid_out_last_equals_each_lane_alone():
         last = jax.jit(lambda g, s, lp, i, k, cfg=cfg: ee.act(cfg, PARAMS, user, tabs, g, s, lp, i, k))(
             goal, state, log_post.T, jax.tree.map(lambda a: a.T, inputs), t
         )
+        assert last.log_post.dtype == jnp.float32
         for field in ("action", "correct", "state", "converged"):
             np.testing.assert_array_equal(getattr(last, field), getattr(one, field), err_msg=field)
-        np.testing.assert_allclose(last.decoder_p, one.decoder_p, rtol=1e-12)
-        np.testing.assert_allclose(last.log_post, one.log_post.T, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(last.decoder_p, one.decoder_p, rtol=1e-6)
+        np.testing.assert_allclose(last.log_post, one.log_post.T, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("strategy", ["random", "infomax"])
+def test_pooled_episodes_of_the_other_strategies_equal_one_at_a_time(strategy):
+    user = errp_user.errp_user_params()
+    r, goals = _run(strategy, user, 64, 11)
+    keys = jax.random.split(jax.random.PRNGKey(11), 64)
+    one, _ = jax.vmap(
+        lambda g, k: ee.episode_fn(_online(strategy))(PARAMS, user, tabs_for(strategy), g, 12, k)
+    )(jnp.asarray(goals), keys)
+    for field in ("converged", "n_actions", "inferred", "success"):
+        np.testing.assert_array_equal(np.asarray(getattr(one, field)), getattr(r, field), err_msg=field)
+
+
+def tabs_for(strategy):
+    return ee.tables(_online(strategy), PARAMS)
+
+
+def test_run_online_compiles_once_across_parameter_values():
+    from bcijax import batch
+
+    user = errp_user.errp_user_params()
+    goals, starts = jnp.arange(8, dtype=jnp.int32), jnp.full(8, 12, jnp.int32)
+    keys = jax.random.split(jax.random.PRNGKey(12), 8)
+    cfg = ee.EpisodeConfig(max_actions=40)
+    ee.run_online(cfg, PARAMS, user, goals, starts, keys)
+    pools = batch.pooled.cache_info().currsize
+    for tau, conv_p in ((2.0, 0.8), (0.5, 0.95)):  # a sweep: new leaves, same shapes
+        ee.run_online(
+            cfg, errp.inference_params(tau=tau, conv_p=conv_p, dtype=jnp.float32), user, goals, starts, keys
+        )
+    assert batch.pooled.cache_info().currsize == pools
+    run = batch.pooled(*ee._pool_fns(cfg), 3, 3, 4, 40, 4, 2, True)  # the pool those calls used
+    assert run._cache_size() == 1

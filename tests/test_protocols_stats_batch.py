@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bcijax.batch import map_chunked, map_pooled
+from bcijax.batch import map_chunked, map_pooled, use_cpu_cores
 from bcijax.commands import Command
 from bcijax.errors import InvalidParameter
 from bcijax.protocols import GILLINI_SEQUENCE, count_segments, intentions_from_segments
@@ -145,7 +145,15 @@ def test_map_pooled_compiles_once_and_validates():
     traced = []
     for scale in (1.0, 0.5):  # a new shared value and a padded last chunk (7 = 3 + 3 + 1): one executable
         out = map_pooled(
-            init, step, finish, x, shared=(jnp.float32(scale),), max_steps=50, lanes=2, chunk_size=3
+            init,
+            step,
+            finish,
+            x,
+            shared=(jnp.float32(scale),),
+            max_steps=50,
+            lanes=2,
+            chunk_size=3,
+            devices=1,
         )
         np.testing.assert_allclose(out, np.ceil(x / scale) * scale)
         traced.append(len(traces))
@@ -167,3 +175,10 @@ def test_map_chunked_validation():
     keys = jax.random.split(jax.random.key(0), 5)
     out = map_chunked(lambda k: jax.random.uniform(k), keys, chunk_size=2)
     np.testing.assert_allclose(out, jax.vmap(jax.random.uniform)(keys))
+
+
+def test_use_cpu_cores_after_start_keeps_the_devices_and_validates():
+    jnp.zeros(1).block_until_ready()  # the backend has started (conftest: 2 CPU devices)
+    assert use_cpu_cores(1) == 2 and use_cpu_cores() == 2
+    with pytest.raises(InvalidParameter, match="n"):
+        use_cpu_cores(0)

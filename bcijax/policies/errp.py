@@ -209,6 +209,20 @@ def first_argmax(x: jax.Array) -> jax.Array:
     return jnp.minimum(first, x.shape[0] - 1)
 
 
+#: Values within this of the maximum count as tied (log posterior, expected entropy in nats): above
+#: float32 rounding at their magnitude, far below any difference that matters.
+TIE_TOLERANCE = 1e-5
+
+
+def random_among_best(x: jax.Array, mask: jax.Array, draws: jax.Array) -> jax.Array:
+    """The index (over axis 0) of the largest ``draws`` among the entries of ``x`` allowed by ``mask``
+    that lie within :data:`TIE_TOLERANCE` of the largest allowed ``x``: the maximum, ties broken at
+    random by the U(0, 1) ``draws``. Adding a small multiple of the draws to ``x`` instead breaks no tie
+    in float32, whose spacing near 3 is 2.4e-7: the lowest index would win most ties."""
+    top = jnp.max(jnp.where(mask, x, -jnp.inf), axis=0)
+    return first_argmax(jnp.where(mask & (x >= top - TIE_TOLERANCE), draws, -1.0))
+
+
 def _leading(rows: jax.Array) -> jax.Array:
     """Rows gathered for batched indices (..., K) -> (K, ...): the table's axis first."""
     return jnp.moveaxis(rows, -1, 0)
@@ -231,8 +245,9 @@ def select_action(
     (...) the state; trailing axes are batch axes, laid out so that XLA vectorises over them.
     ``uniforms`` (6, ...) are U(0, 1) draws: the exploration draw, then one per action for random
     choices and tie breaks (drawn outside, so that a whole episode's randomness is generated at once).
-    ``priority`` (G, ...) in [0, 1) breaks ties between equally probable goals (e.g. at the uniform
-    start): draw it once per episode (an argmax alone would always favour the first cell).
+    ``priority`` (G, ...), U(0, 1), breaks ties between equally probable goals (e.g. at the uniform
+    start): draw it once per episode (an argmax alone would always favour the first cell). Ties are
+    values within :data:`TIE_TOLERANCE` (:func:`random_among_best`).
     """
     if strategy not in STRATEGIES:
         raise InvalidParameter("strategy", strategy, f"must be one of {STRATEGIES}")
@@ -242,9 +257,11 @@ def select_action(
     if strategy == "random":
         return random_action
     if strategy == "greedy":
-        # the most probable goal, ties broken at random (a cheap shuffle of the exploration draw)
-        tie_break = 0.0 if priority is None else 1e-6 * priority
-        best_goal = first_argmax(log_post + tie_break)
+        # the most probable goal, ties broken at random by the episode's priority
+        if priority is None:
+            best_goal = first_argmax(log_post)
+        else:
+            best_goal = random_among_best(log_post, jnp.ones_like(log_post, dtype=bool), priority)
         q = _leading(Q.reshape(-1, Q.shape[-1])[best_goal * Q.shape[1] + state])  # (A, ...), a row gather
         optimal = q >= jnp.max(q, axis=0) - 1e-6
         greedy = first_argmax(jnp.where(optimal & available, noise, -1.0))
@@ -261,4 +278,4 @@ def select_action(
         return evidence * -jnp.sum(jnp.exp(log_cond) * log_cond, axis=0)
 
     score = expected_entropy(obs_c) + expected_entropy(1 - obs_c)
-    return first_argmax(jnp.where(available, -(score + 1e-6 * noise), -jnp.inf))
+    return random_among_best(-score, available, noise)

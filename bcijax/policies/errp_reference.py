@@ -69,6 +69,7 @@ class ReferenceTables(NamedTuple):
 
 
 def reference_tables(Q: np.ndarray, p_corr: np.ndarray, n: int) -> ReferenceTables:
+    """The lookups of :func:`online_episode` from the (G, S, 5) Q-values and ``P_i(correct | s, a)``."""
     S = n * n
     optimal = Q >= Q.max(axis=-1, keepdims=True) - 1e-6  # -inf (unavailable) is never optimal
     next_state, available = [], []
@@ -97,10 +98,14 @@ def online_episode(
     """Algorithm 2 with the greedy strategy, one episode in NumPy: (converged, actions, inferred goal).
 
     Written to be fast in plain NumPy: the candidate actions are precomputed lists, a random choice is
-    one uniform draw, and the likelihood is ``(1 - p) + (2 p - 1) P`` on a contiguous row.
+    one uniform draw, and the likelihood is ``(1 - p) + (2 p - 1) P`` on a contiguous row. Ties between
+    goals (symmetric goals get identical updates) go to a random one: the goals are kept in a random
+    order drawn per episode, in which ``argmax`` takes the first.
     """
     S = tables.n * tables.n
-    log_post = np.full(S, -math.log(S))
+    log_post = np.full(S, -math.log(S))  # over the goals order[0], order[1], ...
+    order = rng.permutation(S)
+    rows = tables.p_corr_rows[:, order]
     mu_c, mu_e = (NormalDist().inv_cdf(min(rate, 1 - 1e-15)) for rate in (tpr, tnr))
     log_conv_p = math.log(conv_p)
     state = start
@@ -108,15 +113,15 @@ def online_episode(
         if rng.random() < epsilon:
             candidates = tables.available[state]
         else:
-            candidates = tables.optimal_actions[int(np.argmax(log_post)) * S + state]
+            candidates = tables.optimal_actions[order[np.argmax(log_post)] * S + state]
         a = candidates[int(rng.random() * len(candidates))]
         correct = tables.optimal[(goal * S + state) * 5 + a]
         z = (mu_c if correct else -mu_e) + rng.standard_normal()
         decoder_p = 1 / (1 + math.exp(-(mu_c + mu_e) * z))
-        like = (1 - decoder_p) + (2 * decoder_p - 1) * tables.p_corr_rows[state * 5 + a]
+        like = (1 - decoder_p) + (2 * decoder_p - 1) * rows[state * 5 + a]
         log_post = log_post + np.log(np.maximum(like, floor))
         log_post -= np.logaddexp.reduce(log_post)
         state = tables.next_state[state][a]
         if log_post.max() >= log_conv_p:
-            return True, t + 1, int(np.argmax(log_post))
-    return False, max_actions, int(np.argmax(log_post))
+            return True, t + 1, int(order[np.argmax(log_post)])
+    return False, max_actions, int(order[np.argmax(log_post)])

@@ -118,7 +118,8 @@ def action_draws(seeds: jax.Array, t: jax.Array, dtype) -> tuple[jax.Array, jax.
     array, XLA evaluated ``Phi^-1`` for all eight entries.
     """
     t = jnp.asarray(t)
-    seed = jnp.take_along_axis(seeds, (t // BLOCK)[None], axis=0)[0]
+    block = jnp.minimum(t // BLOCK, seeds.shape[0] - 1)  # a pool steps finished lanes once more
+    seed = jnp.take_along_axis(seeds, block[None], axis=0)[0]
     place = jnp.arange(8, dtype=jnp.uint32).reshape((8,) + (1,) * t.ndim)
     counter = (t % BLOCK).astype(jnp.uint32) * jnp.uint32(8) + place
     bits = _hash32(seed ^ _hash32(counter * jnp.uint32(0x9E3779B9) + jnp.uint32(1)))
@@ -289,6 +290,14 @@ def offline_run(
     return log
 
 
+class LaneState(NamedTuple):
+    """The carry of the episodes in a pool (:func:`run_online`), lanes last."""
+
+    state: jax.Array  # (lanes,) int32, the current grid state
+    log_post: jax.Array  # (G, lanes) log posterior over goals
+    count: jax.Array  # (lanes,) int32, actions performed
+
+
 @functools.lru_cache(maxsize=32)
 def _pool_fns(config: EpisodeConfig):
     """The episode as :func:`bcijax.batch.map_pooled`'s init, step and finish on lanes laid out last
@@ -296,16 +305,15 @@ def _pool_fns(config: EpisodeConfig):
 
     def init(params, user, tabs, goal, start, inputs):
         lanes = jnp.shape(goal)
-        zero = jnp.zeros(lanes, jnp.int32)
-        return start.astype(jnp.int32), _uniform_posterior(config, params.tau.dtype, lanes), zero
+        log_post = _uniform_posterior(config, params.tau.dtype, lanes)
+        return LaneState(start.astype(jnp.int32), log_post, jnp.zeros(lanes, jnp.int32))
 
-    def step(params, user, tabs, goal, start, inputs, carry):
-        state, log_post, count = carry
-        s = act(config, params, user, tabs, goal, state, log_post, inputs, count)
-        return (s.state, s.log_post, count + 1), s.converged
+    def step(params, user, tabs, goal, start, inputs, lane):
+        s = act(config, params, user, tabs, goal, lane.state, lane.log_post, inputs, lane.count)
+        return LaneState(s.state, s.log_post, lane.count + 1), s.converged
 
-    def finish(params, user, tabs, goal, start, inputs, carry):
-        return _result(params, goal, carry[1], carry[2])
+    def finish(params, user, tabs, goal, start, inputs, lane):
+        return _result(params, goal, lane.log_post, lane.count)
 
     return init, step, finish
 
