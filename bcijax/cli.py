@@ -56,9 +56,6 @@ def _run_one(name: str, trials: int | None, seed: int, out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from bcijax.batch import use_cpu_cores
-
-    use_cpu_cores()  # one JAX CPU device per core, before anything runs: pooled batches use them all
     try:
         if args.action == "list":
             import studies
