@@ -255,8 +255,7 @@ def use_cpu_cores(n: int | None = None) -> int:
 
     Call it before JAX first runs anything (it sets ``jax_num_cpu_devices``, which is read when the
     backend starts); afterwards, or with a GPU or TPU backend, it changes nothing. The ErrP benchmark
-    calls it. The command line does not: with two devices, the single-device pick-and-place study
-    (``gillini-table1``) took 151.5 s against 130.4 s (``docs/errp.md``).
+    calls it; the command line does not (``docs/errp.md``).
     """
     count = (os.cpu_count() or 1) if n is None else n
     _check_count("n", count)
