@@ -158,18 +158,16 @@ def test_ties_between_goals_are_broken_uniformly_in_float32():
     uniform draw (the earlier tie-break) gives the first cells most ties at this magnitude."""
     draws = jax.random.uniform(jax.random.PRNGKey(10), (25, 20_000), jnp.float32)
     tied = jnp.full((25, 20_000), -np.log(25.0), jnp.float32)
-    picked = np.asarray(errp.random_among_best(tied, jnp.ones_like(tied, bool), draws))
+    picked = np.asarray(errp.random_among_best(tied, draws))
     counts = np.bincount(picked, minlength=25)
     assert np.all(np.abs(counts - 800) < 4 * np.sqrt(800 * 0.96)), counts
     biased = np.bincount(np.asarray(errp.first_argmax(tied + 1e-6 * draws)), minlength=25)
     assert biased[0] > 2 * 800  # what the test above guards against
     near = tied.at[3].add(-2e-6).at[7].add(-1.0)  # within the tolerance: tied; far below: never
-    picked = np.bincount(
-        np.asarray(errp.random_among_best(near, jnp.ones_like(tied, bool), draws)), minlength=25
-    )
+    picked = np.bincount(np.asarray(errp.random_among_best(near, draws)), minlength=25)
     assert picked[7] == 0 and picked[3] > 0.5 * 800
     only = jnp.zeros((25, 20_000), bool).at[5].set(True).at[9].set(True)  # the mask restricts the choice
-    assert set(np.unique(np.asarray(errp.random_among_best(near, only, draws)))) == {5, 9}
+    assert set(np.unique(np.asarray(errp.random_among_best(near, draws, only)))) == {5, 9}
 
 
 def test_validation():
@@ -254,14 +252,12 @@ def test_pooled_episodes_of_the_other_strategies_equal_one_at_a_time(strategy):
     r, goals = _run(strategy, user, 64, 11)
     keys = jax.random.split(jax.random.PRNGKey(11), 64)
     one, _ = jax.vmap(
-        lambda g, k: ee.episode_fn(_online(strategy))(PARAMS, user, tabs_for(strategy), g, 12, k)
+        lambda g, k: ee.episode_fn(_online(strategy))(
+            PARAMS, user, ee.tables(_online(strategy), PARAMS), g, 12, k
+        )
     )(jnp.asarray(goals), keys)
     for field in ("converged", "n_actions", "inferred", "success"):
         np.testing.assert_array_equal(np.asarray(getattr(one, field)), getattr(r, field), err_msg=field)
-
-
-def tabs_for(strategy):
-    return ee.tables(_online(strategy), PARAMS)
 
 
 def test_run_online_compiles_once_across_parameter_values():

@@ -214,13 +214,15 @@ def first_argmax(x: jax.Array) -> jax.Array:
 TIE_TOLERANCE = 1e-5
 
 
-def random_among_best(x: jax.Array, mask: jax.Array, draws: jax.Array) -> jax.Array:
-    """The index (over axis 0) of the largest ``draws`` among the entries of ``x`` allowed by ``mask``
-    that lie within :data:`TIE_TOLERANCE` of the largest allowed ``x``: the maximum, ties broken at
-    random by the U(0, 1) ``draws``. Adding a small multiple of the draws to ``x`` instead breaks no tie
-    in float32, whose spacing near 3 is 2.4e-7: the lowest index would win most ties."""
-    top = jnp.max(jnp.where(mask, x, -jnp.inf), axis=0)
-    return first_argmax(jnp.where(mask & (x >= top - TIE_TOLERANCE), draws, -1.0))
+def random_among_best(x: jax.Array, draws: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+    """The index (over axis 0) of the largest ``draws`` among the entries of ``x`` (those allowed by
+    ``mask``, default all) that lie within :data:`TIE_TOLERANCE` of the largest: the maximum, ties
+    broken at random by the U(0, 1) ``draws``. Adding a small multiple of the draws to ``x`` instead
+    breaks no tie in float32, whose spacing near 3 is 2.4e-7: the lowest index would win most ties."""
+    if mask is not None:
+        x = jnp.where(mask, x, -jnp.inf)
+    tied = x >= jnp.max(x, axis=0) - TIE_TOLERANCE
+    return first_argmax(jnp.where(tied if mask is None else tied & mask, draws, -1.0))
 
 
 def _leading(rows: jax.Array) -> jax.Array:
@@ -258,13 +260,9 @@ def select_action(
         return random_action
     if strategy == "greedy":
         # the most probable goal, ties broken at random by the episode's priority
-        if priority is None:
-            best_goal = first_argmax(log_post)
-        else:
-            best_goal = random_among_best(log_post, jnp.ones_like(log_post, dtype=bool), priority)
+        best_goal = first_argmax(log_post) if priority is None else random_among_best(log_post, priority)
         q = _leading(Q.reshape(-1, Q.shape[-1])[best_goal * Q.shape[1] + state])  # (A, ...), a row gather
-        optimal = q >= jnp.max(q, axis=0) - 1e-6
-        greedy = first_argmax(jnp.where(optimal & available, noise, -1.0))
+        greedy = random_among_best(q, noise, available)  # an optimal action, ties at random
         return jnp.where(uniforms[0] < params.epsilon, random_action, greedy)
     # infomax: binary decoder decision with the assumed rates
     P = jnp.moveaxis(p_corr[:, state, :], -1, 1)  # (G, A, ...)
@@ -278,4 +276,4 @@ def select_action(
         return evidence * -jnp.sum(jnp.exp(log_cond) * log_cond, axis=0)
 
     score = expected_entropy(obs_c) + expected_entropy(1 - obs_c)
-    return random_among_best(-score, available, noise)
+    return random_among_best(-score, noise, available)
