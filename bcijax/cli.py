@@ -1,10 +1,13 @@
 """The ``bcijax`` command line: list and run the registered studies.
 
 bcijax study list
-bcijax study run NAME [--trials N] [--seed S] [--out DIR]
+bcijax study run NAME [--trials N] [--seed S] [--out DIR] [--params FILE]
+                                               FILE: a parameter file of the study's kind
 bcijax study all [--seed S] [--out DIR] [--jobs J]
                                                every study at its default size (the main job), J at
                                                a time in separate processes (default: one per core)
+bcijax params show STUDY|KIND                  the full default parameter file (TOML)
+bcijax params check FILE [--kind KIND]         validate a parameter file
 bcijax replay RECORDING.csv [...]              recorded classifier output through a filter
                                                (bcijax.hardware.replay; --help lists its options)
 """
@@ -45,6 +48,17 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
     run.add_argument("--out", type=Path, default=None, help="output folder (default ./out/NAME)")
+    run.add_argument(
+        "--params", type=Path, default=None, help="parameter file of the study's kind (default: its defaults)"
+    )
+    params = sub.add_parser("params", help="show or check parameter files").add_subparsers(
+        dest="action", required=True
+    )
+    show = params.add_parser("show", help="print the full default parameter file of a study or a kind")
+    show.add_argument("name", help="a study name or a kind (bcijax.documents.KINDS)")
+    check = params.add_parser("check", help="validate a parameter file")
+    check.add_argument("file", type=Path)
+    check.add_argument("--kind", default=None, help="require this kind")
     # listed for --help; main() hands everything after "replay" to bcijax.hardware.replay
     sub.add_parser("replay", help="replay recorded classifier output through a filter", add_help=False)
     every = study.add_parser("all", help="run every study at its default size")
@@ -56,14 +70,19 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run_one(name: str, trials: int | None, seed: int, out: Path) -> None:
-    from bcijax import studies
+def _run_one(name: str, trials: int | None, seed: int, out: Path, params: Path | None = None) -> None:
+    from bcijax import documents, studies
 
     study = studies.get(name)
     n = study.default_trials if trials is None else trials
+    doc = study.defaults() if params is None else documents.load(params, kind=study.kind)
     start = time.perf_counter()
     print(f"[{name}] {study.description}", flush=True)
-    summary = study.run(n, seed, out)
+    if params is not None:
+        print(f"[{name}] parameters from {params}", flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    documents.save(doc, out / "params.toml", header=f"the parameters of this run of {name}")
+    summary = study.run(n, seed, out, doc)
     print(f"[{name}] {summary}")
     print(f"[{name}] wrote {out}/ in {time.perf_counter() - start:.1f} s", flush=True)
 
@@ -107,6 +126,24 @@ def _run_all(seed: int, out: Path, jobs: int | None, names: list[str] | None = N
     print(f"[bcijax] {len(names)} studies in {total:.1f} s ({jobs} at a time)", flush=True)
 
 
+def _params(args) -> None:
+    from bcijax import documents, studies
+
+    if args.action == "show":
+        if args.name in documents.KINDS:
+            doc, what = documents.defaults(args.name), f"the default {args.name!r} document"
+        else:
+            study = studies.get(args.name)
+            doc, what = study.defaults(), f"the default parameters of study {study.name!r}"
+        print(
+            documents.dumps(doc, header=f"{what} (bcijax params check FILE validates an edited copy)"), end=""
+        )
+    else:
+        doc = documents.load(args.file, kind=args.kind)
+        leaves = len(documents.leaf_paths(doc))
+        print(f"{args.file}: valid {doc.kind!r} parameter file ({leaves} real leaves, config {doc.config})")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["replay"]:
@@ -118,18 +155,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bcijax: error: {exc}", file=sys.stderr)
             return 2
     args = _parser().parse_args(argv)
-    if args.action in ("run", "all"):
+    if args.command == "study" and args.action in ("run", "all"):
         from bcijax import machine
 
         print(f"[bcijax] timings below measured on: {machine.describe()}", flush=True)
     try:
-        if args.action == "list":
+        if args.command == "params":
+            _params(args)
+        elif args.action == "list":
             from bcijax import studies
 
             for study in studies.STUDIES.values():
                 print(f"{study.name:24s} {study.description} (default trials: {study.default_trials})")
         elif args.action == "run":
-            _run_one(args.name, args.trials, args.seed, args.out or Path("out") / args.name)
+            _run_one(args.name, args.trials, args.seed, args.out or Path("out") / args.name, args.params)
         else:
             _run_all(args.seed, args.out, args.jobs)
     except BcijaxError as exc:

@@ -57,7 +57,11 @@ def fixed_points(omega: float, psi: float, n: int = 20_001) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-@register("gillini-fig1", "F_free (psi 0.4, omega 0.3) and F_BCI (alpha1 6.4, alpha2 0.4), seed 000 Fig. 1")
+@register(
+    "gillini-fig1",
+    "F_free (psi 0.4, omega 0.3) and F_BCI (alpha1 6.4, alpha2 0.4), seed 000 Fig. 1",
+    kind="filters",
+)
 def run(trials: int, seed: int, out: Path) -> str:
     y = np.linspace(0.0, 1.0, 1001)
     f_free = np.asarray(free_force(jnp.asarray(y), OMEGA, PSI))

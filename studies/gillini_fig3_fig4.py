@@ -53,7 +53,11 @@ def _shade_segments(ax, time_s: np.ndarray, intentions: np.ndarray) -> None:
             ax.axvspan(time_s[start], time_s[stop - 1], color=COLORS[cls], alpha=0.08, lw=0)
 
 
-@register("gillini-fig3", "inputs and outputs of both cascade filters over one 40 s trial, seed 000 Fig. 3")
+@register(
+    "gillini-fig3",
+    "inputs and outputs of both cascade filters over one 40 s trial, seed 000 Fig. 3",
+    kind="filters",
+)
 def run_fig3(trials: int, seed: int, out: Path) -> str:
     time_s, intentions, log = gillini_trial(seed)
     c = log.cascade
@@ -92,7 +96,11 @@ def run_fig3(trials: int, seed: int, out: Path) -> str:
     return f"filter 1 on the intended manifold {right_manifold.mean():.0%} of the trial (seed {seed})"
 
 
-@register("gillini-fig4", "desired, raw-argmax and cascade commands for the same trial, seed 000 Fig. 4")
+@register(
+    "gillini-fig4",
+    "desired, raw-argmax and cascade commands for the same trial, seed 000 Fig. 4",
+    kind="filters",
+)
 def run_fig4(trials: int, seed: int, out: Path) -> str:
     time_s, intentions, log = gillini_trial(seed)
     rows = (

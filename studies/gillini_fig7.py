@@ -48,7 +48,9 @@ def completed_run(seed: int):
 
 
 @register(
-    "gillini-fig7", "end-effector path of one pick-and-place run coloured by control mode (seed Fig. 7)"
+    "gillini-fig7",
+    "end-effector path of one pick-and-place run coloured by control mode (seed Fig. 7)",
+    kind="pick-place",
 )
 def run(trials: int, seed: int, out: Path) -> str:
     index, completed, params, log = completed_run(seed)

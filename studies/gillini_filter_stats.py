@@ -113,6 +113,7 @@ def plot(summary: pd.DataFrame):
     "gillini-filter-stats",
     "metrics of argmax, exponential smoothing and the cascade over many synthetic trials, with 95% CIs",
     default_trials=1000,
+    kind="filters",
 )
 def run(trials: int, seed: int, out: Path) -> str:
     per_trial = per_trial_metrics(trials, seed)

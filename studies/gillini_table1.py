@@ -133,6 +133,7 @@ def summarise(table: pd.DataFrame) -> dict:
     "gillini-table1",
     "closed-loop MI pick and place with and without the filter cascade, against seed 000 Table I",
     default_trials=gillini.TABLE1_TRIALS,
+    kind="pick-place",
 )
 def run(trials: int, seed: int, out: Path) -> str:
     n_sweep = trials if trials < 100 else trials // gillini.SWEEP_DIVISOR

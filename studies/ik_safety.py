@@ -382,6 +382,7 @@ def summary_table(table: pd.DataFrame) -> pd.DataFrame:
     "ik-safety",
     "closed-loop set-based IK at hard targets, both solvers and laws, judged by MuJoCo C on the whole arm",
     default_trials=32,
+    kind="ik",
 )
 def run(trials: int, seed: int, out: Path) -> str:
     table = runs(trials, seed)

@@ -75,6 +75,7 @@ def shown_run(result) -> tuple[int, str]:
     "jaquier-fig9",
     "heat maps of visited states for target (4;5) from (4;2), seed 001 Fig. 9",
     default_trials=jaquier.TRIALS,
+    kind="errp",
 )
 def fig9(trials: int, seed: int, out: Path, subjects: Mapping[str, jaquier.Subject] | None = None) -> str:
     subjects = jaquier.SUBJECTS if subjects is None else subjects
@@ -114,7 +115,7 @@ def fig9(trials: int, seed: int, out: Path, subjects: Mapping[str, jaquier.Subje
     return f"{trials} episodes per subject; the target cell's normalised visits average {at_target:.2f}"
 
 
-@register("jaquier-fig10", "posterior of every goal over one run per subject, seed 001 Fig. 10")
+@register("jaquier-fig10", "posterior of every goal over one run per subject, seed 001 Fig. 10", kind="errp")
 def fig10(trials: int, seed: int, out: Path, subjects: Mapping[str, jaquier.Subject] | None = None) -> str:
     subjects = jaquier.SUBJECTS if subjects is None else subjects
     fig, axes = plt.subplots(

@@ -30,6 +30,7 @@ CONV_PS = jaquier.SWEEP_CONV_PS
     "jaquier-sweep",
     "ErrP inference: actions to converge vs wrong-goal rate over tau and p_c",
     default_trials=jaquier.TRIALS,
+    kind="errp",
 )
 def run(trials: int, seed: int, out: Path) -> str:
     rng = np.random.default_rng(seed)

@@ -93,7 +93,10 @@ def summarise(table: pd.DataFrame, max_actions: int = jaquier.MAX_ACTIONS) -> di
 
 
 @register(
-    "jaquier-table2", "ErrP goal inference for synthetic users matching seed 001 Table 2", default_trials=1000
+    "jaquier-table2",
+    "ErrP goal inference for synthetic users matching seed 001 Table 2",
+    default_trials=1000,
+    kind="errp",
 )
 def run(trials: int, seed: int, out: Path) -> str:
     rng = np.random.default_rng(seed)

@@ -46,7 +46,11 @@ def grid_episode(seed: int):
     return jax.tree.map(lambda a: np.asarray(a)[i], result), jax.tree.map(lambda a: np.asarray(a)[i], log)
 
 
-@register("jaquier-wam", "one ErrP episode with the WAM pointing at the grid (IK, parabolic profile)")
+@register(
+    "jaquier-wam",
+    "one ErrP episode with the WAM pointing at the grid (IK, parabolic profile)",
+    kind="wam-reach",
+)
 def run(trials: int, seed: int, out: Path) -> str:
     result, log = grid_episode(seed)
     states_rc = np.stack(np.divmod(log.states, N), axis=-1).astype(np.int32)

@@ -30,7 +30,7 @@ import numpy as np
 
 from bcijax.errors import InvalidParameter, InvalidProbability
 from bcijax.filters.base import COMMAND_DTYPE, Filter, check_vector_input, vector_is_valid
-from bcijax.params import Flag, ParamSpec, Real
+from bcijax.params import Flag, ParamSpec, Real, Rule
 
 
 class ArgmaxParams(NamedTuple):
@@ -92,10 +92,14 @@ SMOOTHING_SPEC = ParamSpec(
         "a": Real(0.0, 1.0, hi_open=True),
         "reject_below": Real(0.0, 1.0),
         "threshold": Real(0.0, 1.0, lo_open=True),
-        "y0": Real(0.0, 1.0),
+        "y0": Real(0.0, 1.0, shape=(None,)),
         "reset_on_command": Flag(),
         "prob_tol": Real(0.0, 0.5),
     },
+    rules=[
+        Rule(("y0",), lambda y: np.abs(y.sum(axis=-1) - 1) <= 1e-5, "y0 must be a probability vector"),
+        Rule(("y0",), lambda y: np.full(y.shape[:-1], y.shape[-1] >= 2), "y0 needs K >= 2 classes"),
+    ],
 )
 
 
@@ -134,13 +138,11 @@ def smoothing_params(
         "a": a,
         "reject_below": chance + 0.1 * (1 - chance) if reject_below is None else reject_below,
         "threshold": chance + 0.4 * (1 - chance) if threshold is None else threshold,
-        "y0": chance,
+        "y0": np.full(n_classes, chance),
         "reset_on_command": reset_on_command,
         "prob_tol": prob_tol,
     }
-    scalar = SMOOTHING_SPEC.build(values, dtype)
-    shape = scalar.a.shape
-    return scalar._replace(y0=jnp.full((*shape, n_classes), chance, dtype))
+    return SMOOTHING_SPEC.build(values, dtype)
 
 
 def smoothing_init(params: SmoothingParams) -> SmoothingState:

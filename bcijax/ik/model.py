@@ -15,10 +15,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from bcijax.errors import InvalidParameter, broadcast_leaves, check_range
+from bcijax.errors import InvalidParameter, check_range
 from bcijax.ik import clearance as arm_clearance
 from bcijax.ik import kinematics
-from bcijax.params import UnknownKey
+from bcijax.params import ParamSpec, Real, Rule, UnknownKey
 from bcijax.robots import arm_limits
 
 
@@ -44,6 +44,39 @@ class IKParams(NamedTuple):
     activation_hysteresis: jax.Array  # () >= 0: an active task stays a candidate up to (1 + h) a_j
 
 
+#: The rules of :class:`IKParams` (one table for the constructor and the parameter files).
+IK_SPEC = ParamSpec(
+    IKParams,
+    {
+        "k_pos": Real(0.0, lo_open=True),
+        "k_ori": Real(0.0),
+        "damping_max": Real(0.0),
+        "damping_eps": Real(0.0, lo_open=True),
+        "joint_margin_rad": Real(0.0),
+        "joint_activation_rad": Real(0.0, lo_open=True),
+        "clearance_m": Real(0.0),
+        "clearance_activation_m": Real(0.0, lo_open=True),
+        "sphere_centers_m": Real(shape=(None, 3)),
+        "sphere_radii_m": Real(0.0, lo_open=True, shape=(None,)),
+        "sphere_activation_m": Real(0.0, lo_open=True),
+        "box_min_m": Real(shape=(3,)),
+        "box_max_m": Real(shape=(3,)),
+        "box_activation_m": Real(0.0, lo_open=True),
+        "dt_s": Real(0.0, lo_open=True),
+        "rank_tol": Real(0.0, lo_open=True),
+        "activation_hysteresis": Real(0.0),
+    },
+    rules=[
+        Rule(("box_min_m", "box_max_m"), lambda lo, hi: lo < hi, "box_min_m must be below box_max_m"),
+        Rule(
+            ("sphere_centers_m", "sphere_radii_m"),
+            lambda c, r: np.full(c.shape[:-2], c.shape[-2] == r.shape[-1]),
+            "sphere_centers_m (n_obs, 3) and sphere_radii_m (n_obs,) must give one radius per sphere",
+        ),
+    ],
+)
+
+
 def ik_params(
     k_pos: float = 2.0,
     k_ori: float = 2.0,
@@ -64,50 +97,28 @@ def ik_params(
     activation_hysteresis: float = 0.0,
     dtype: jnp.dtype = jnp.float32,
 ) -> IKParams:
-    """Validated :class:`IKParams` (scalars or equal-shape arrays; obstacles: (n_obs, 3) and (n_obs,))."""
-    values = {
-        "k_pos": check_range("k_pos", k_pos, 0.0, lo_open=True),
-        "k_ori": check_range("k_ori", k_ori, 0.0),
-        "damping_max": check_range("damping_max", damping_max, 0.0),
-        "damping_eps": check_range("damping_eps", damping_eps, 0.0, lo_open=True),
-        "joint_margin_rad": check_range("joint_margin_rad", joint_margin_rad, 0.0),
-        "joint_activation_rad": check_range("joint_activation_rad", joint_activation_rad, 0.0, lo_open=True),
-        "clearance_m": check_range("clearance_m", clearance_m, 0.0),
-        "clearance_activation_m": check_range(
-            "clearance_activation_m", clearance_activation_m, 0.0, lo_open=True
-        ),
-        "sphere_activation_m": check_range("sphere_activation_m", sphere_activation_m, 0.0, lo_open=True),
-        "box_activation_m": check_range("box_activation_m", box_activation_m, 0.0, lo_open=True),
-        "dt_s": check_range("dt_s", dt_s, 0.0, lo_open=True),
-        "rank_tol": check_range("rank_tol", rank_tol, 0.0, lo_open=True),
-        "activation_hysteresis": check_range("activation_hysteresis", activation_hysteresis, 0.0),
-    }
-    leaves, shape = broadcast_leaves(values, dtype=dtype)
-    centers = (
-        np.zeros((0, 3)) if sphere_centers_m is None else check_range("sphere_centers_m", sphere_centers_m)
+    """Validated :class:`IKParams` (rules: :data:`IK_SPEC`); scalars or arrays that broadcast, the
+    obstacles (n_obs, 3) and (n_obs,) (none by default), the box corners 3-vectors."""
+    values = dict(
+        k_pos=k_pos,
+        k_ori=k_ori,
+        damping_max=damping_max,
+        damping_eps=damping_eps,
+        joint_margin_rad=joint_margin_rad,
+        joint_activation_rad=joint_activation_rad,
+        clearance_m=clearance_m,
+        clearance_activation_m=clearance_activation_m,
+        sphere_centers_m=np.zeros((0, 3)) if sphere_centers_m is None else sphere_centers_m,
+        sphere_radii_m=np.zeros(0) if sphere_radii_m is None else sphere_radii_m,
+        sphere_activation_m=sphere_activation_m,
+        box_min_m=box_min_m,
+        box_max_m=box_max_m,
+        box_activation_m=box_activation_m,
+        dt_s=dt_s,
+        rank_tol=rank_tol,
+        activation_hysteresis=activation_hysteresis,
     )
-    radii = (
-        np.zeros(0)
-        if sphere_radii_m is None
-        else check_range("sphere_radii_m", sphere_radii_m, 0.0, lo_open=True)
-    )
-    if centers.ndim != 2 or centers.shape[-1] != 3 or radii.shape != centers.shape[:1]:
-        raise InvalidParameter(
-            "sphere_centers_m",
-            centers.shape,
-            f"must be (n_obs, 3) with sphere_radii_m (n_obs,), got {radii.shape}",
-        )
-    box_lo = check_range("box_min_m", box_min_m)
-    box_hi = check_range("box_max_m", box_max_m)
-    if box_lo.shape != (3,) or box_hi.shape != (3,) or not np.all(box_lo < box_hi):
-        raise InvalidParameter(
-            "box_min_m", (box_lo.tolist(), box_hi.tolist()), "must be 3-vectors with min < max"
-        )
-    leaves["box_min_m"] = jnp.asarray(np.broadcast_to(box_lo, (*shape, 3)), dtype)
-    leaves["box_max_m"] = jnp.asarray(np.broadcast_to(box_hi, (*shape, 3)), dtype)
-    leaves["sphere_centers_m"] = jnp.asarray(np.broadcast_to(centers, (*shape, *centers.shape)), dtype)
-    leaves["sphere_radii_m"] = jnp.asarray(np.broadcast_to(radii, (*shape, *radii.shape)), dtype)
-    return IKParams(**leaves)
+    return IK_SPEC.build(values, dtype)
 
 
 class StaticPairs:

@@ -38,7 +38,7 @@ from bcijax.commands import Command
 from bcijax.errors import InvalidParameter, check_range
 from bcijax.ik import quaternion
 from bcijax.papers import gillini
-from bcijax.params import Flag, ParamSpec, Real, Rule
+from bcijax.params import Flag, Integer, ParamSpec, Real, Rule
 
 
 class Mode(IntEnum):
@@ -73,6 +73,37 @@ class TaskSequence(NamedTuple):
     approach_m: jax.Array  # (n, 3) m, p_ini - p_fin: start of the user 1-D segment
     exit_m: jax.Array  # (n, 3) m, end of the COMPLETE motion minus p_fin (lift, or back out)
     quat: jax.Array  # (n, 4) unit quaternion (w, x, y, z), orientation in user 1-D control and GRIP
+
+
+def _same_length(kind, *rows) -> np.ndarray:
+    """True (over the batch axes) where every task array lists as many tasks as ``kind``."""
+    counts = {kind.shape[-1], *(r.shape[-2] for r in rows)}
+    return np.full(kind.shape[:-1], len(counts) == 1)
+
+
+#: The rules of :class:`TaskSequence` (a parameter file's ``tasks`` section).
+TASKS_SPEC = ParamSpec(
+    TaskSequence,
+    {
+        "kind": Integer(int(min(TaskKind)), int(max(TaskKind)), shape=(None,)),
+        "target_m": Real(shape=(None, 3)),
+        "approach_m": Real(shape=(None, 3)),
+        "exit_m": Real(shape=(None, 3)),
+        "quat": Real(shape=(None, 4)),
+    },
+    rules=[
+        Rule(
+            ("kind", "target_m", "approach_m", "exit_m", "quat"),
+            _same_length,
+            "kind, target_m, approach_m, exit_m and quat must list the same number of tasks",
+        ),
+        Rule(
+            ("quat",),
+            lambda q: np.abs(np.linalg.norm(q, axis=-1) - 1) <= 1e-6,
+            "every quat must be a unit quaternion (w, x, y, z)",
+        ),
+    ],
+)
 
 
 def _point(name: str, value) -> np.ndarray:

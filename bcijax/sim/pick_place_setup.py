@@ -149,3 +149,33 @@ def experiment(
         reset_filter_on_switch=True,
     )
     return config, params
+
+
+def from_document(doc, filter: str | None = None, log: bool = False) -> tuple[TrialConfig, TrialParams]:
+    """``(config, params)`` of a ``pick-place`` :class:`~bcijax.documents.Document`, validated.
+
+    ``filter`` overrides the document's ``config.filter`` ("cascade" or "argmax": the document holds
+    both filters' parameters).
+    """
+    c, p = doc.config, doc.params
+    filter = c["filter"] if filter is None else filter
+    config = TrialConfig(
+        ik=ik_model(c["law"]),
+        filter=filter,
+        control_per_filter=c["control_per_filter"],
+        n_filter_steps=c["n_filter_steps"],
+        log=log,
+    )
+    params = trial_params(
+        config,
+        mi=p.mi,
+        user=p.user,
+        filter=p.cascade if filter == "cascade" else p.argmax,
+        policy=p.policy,
+        ik=p.ik,
+        tasks=p.tasks,
+        q0_rad=p.start.q0_rad,
+        object_m=p.start.object_m,
+        reset_filter_on_switch=p.start.reset_filter_on_switch,
+    )
+    return config, params
