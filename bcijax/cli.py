@@ -8,6 +8,9 @@ bcijax study all [--seed S] [--out DIR] [--jobs J]
                                                a time in separate processes (default: one per core)
 bcijax params show STUDY|KIND                  the full default parameter file (TOML)
 bcijax params check FILE [--kind KIND]         validate a parameter file
+bcijax sweep SPEC.toml [--out DIR] [--executor local|dask] [--scheduler ADDR] [--workers N]
+                                               a resumable parameter sweep (bcijax.sweeps)
+bcijax tune SPEC.toml [--out DIR] [--executor ...] a tuning run (bcijax.tuning): CMA-ES or gradient
 bcijax replay RECORDING.csv [...]              recorded classifier output through a filter
                                                (bcijax.hardware.replay; --help lists its options)
 """
@@ -59,6 +62,17 @@ def _parser() -> argparse.ArgumentParser:
     check = params.add_parser("check", help="validate a parameter file")
     check.add_argument("file", type=Path)
     check.add_argument("--kind", default=None, help="require this kind")
+    for name, text in (("sweep", "run (or resume) a parameter sweep"), ("tune", "tune parameters")):
+        cmd = sub.add_parser(name, help=text)
+        cmd.add_argument("spec", type=Path)
+        cmd.add_argument("--out", type=Path, default=None, help=f"results folder (default ./out/{name}/SPEC)")
+        cmd.add_argument("--executor", choices=("local", "dask"), default="local")
+        cmd.add_argument(
+            "--scheduler", default=None, help="join this Dask scheduler (implies --executor dask)"
+        )
+        cmd.add_argument(
+            "--workers", type=_positive_int, default=None, help="local Dask cluster size (default: cores)"
+        )
     # listed for --help; main() hands everything after "replay" to bcijax.hardware.replay
     sub.add_parser("replay", help="replay recorded classifier output through a filter", add_help=False)
     every = study.add_parser("all", help="run every study at its default size")
@@ -110,8 +124,7 @@ def _run_all(seed: int, out: Path, jobs: int | None, names: list[str] | None = N
     from bcijax import studies
 
     names = list(studies.STUDIES) if names is None else [studies.get(n).name for n in names]
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    jobs = min(jobs or cores, len(names))
+    jobs = min(jobs or _cores(), len(names))
     start = time.perf_counter()
     if jobs == 1:
         for name in names:
@@ -144,6 +157,57 @@ def _params(args) -> None:
         print(f"{args.file}: valid {doc.kind!r} parameter file ({leaves} real leaves, config {doc.config})")
 
 
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _executor(args):
+    if args.executor == "dask" or args.scheduler:
+        from bcijax.sweeps.dask_executor import DaskExecutor
+
+        return DaskExecutor(args.scheduler, workers=args.workers or _cores())
+    return None
+
+
+def _sweep(args) -> None:
+    from bcijax import batch
+
+    batch.use_cpu_cores()
+    from bcijax import sweeps
+
+    spec = sweeps.load(args.spec)
+    out = args.out or Path("out") / "sweep" / args.spec.stem
+    executor = _executor(args)
+    try:
+        result = sweeps.run_sweep(spec, out, executor)
+    finally:
+        if executor is not None:
+            executor.close()
+    resumed = f", {result.resumed_chunks} chunks resumed" if result.resumed_chunks else ""
+    print(
+        f"[sweep] {len(result.points)} points x {spec.trials} trials of {spec.objective} in "
+        f"{result.seconds:.1f} s{resumed}; wrote {out}/trials.parquet, points.parquet, sweep.png"
+    )
+
+
+def _tune(args) -> None:
+    from bcijax import batch
+
+    batch.use_cpu_cores()
+    from bcijax import sweeps
+    from bcijax.tuning.run import run_tune
+
+    spec = sweeps.load(args.spec)
+    out = args.out or Path("out") / "tune" / args.spec.stem
+    executor = _executor(args)
+    try:
+        result = run_tune(spec, out, executor)
+    finally:
+        if executor is not None:
+            executor.close()
+    print(f"[tune] {result.summary}")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["replay"]:
@@ -162,6 +226,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "params":
             _params(args)
+        elif args.command == "sweep":
+            _sweep(args)
+        elif args.command == "tune":
+            _tune(args)
         elif args.action == "list":
             from bcijax import studies
 

@@ -1,0 +1,200 @@
+"""Registered trial functions for sweeps and tuning: one synthetic trial -> a row of scalar metrics.
+
+An :class:`Objective` names the parameter-file kind it takes and ``build(base) -> trial``, where
+``trial(params, key) -> {metric: () array}`` is a pure function of one point's params pytree (the
+kind's, e.g. :class:`~bcijax.documents.ErrPParams`) and one PRNG key, written for one trial. The static
+structure (grid size, filter choice, trial length) comes from the base document's ``config`` and is the
+same for every point. The sweep runner vmaps and jits it (:mod:`bcijax.sweeps.runner`).
+
+- ``filter-stats``: the seed's 4-class protocol with rest
+  (:data:`bcijax.protocols.GILLINI_SEQUENCE_WITH_REST`) through the raw argmax, exponential
+  smoothing and the cascade (:mod:`bcijax.sim.filter_trials`);
+  metrics ``FILTER.FIELD`` of :class:`~bcijax.metrics.CommandMetrics`.
+- ``errp-episode``: one online ErrP episode (seed 001, Algorithm 2) from a start to a goal drawn
+  uniformly from the key (start != goal); metrics converged, success, wrong_goal, n_actions, p_max.
+- ``pick-place``: one closed-loop pick and place on the kinematic Jaco2 (:mod:`bcijax.sim.pick_place_trial`,
+  the IK's own safety report, not the MuJoCo judge); metrics failed (not completed, a failed grasp or a
+  set task violated), completed, time_s (completion time; NaN if not completed), time_capped_s (the
+  trial length where not completed: right-censored), failed_grasp, safety_violated, aborts, commands,
+  wrong_commands.
+- ``ik-reach``: one closed-loop IK run (:func:`bcijax.ik.srmtp.rollout`, 250 steps) on the Jaco2 table
+  scene from the pick-and-place start to a random target over or below the table (uniform in
+  :data:`IK_TARGET_BOX_M`, random orientation); metrics final_error_m, min_joint_margin_rad,
+  min_clearance_m (the IK's set-task values: < 0 is a violation), violated, invalid_steps.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bcijax import documents, paramfile
+
+Trial = Callable[[Any, jax.Array], dict[str, jax.Array]]
+#: m, where the ik-reach targets fall (Jaco2 base frame; the table top is at z = 0)
+IK_TARGET_BOX_M = ((-0.8, -0.6, -0.15), (0.0, 0.6, 0.5))
+IK_STEPS = 250
+
+
+class Objective(NamedTuple):
+    """A registered trial function."""
+
+    name: str
+    description: str
+    kind: str  # the documents kind its params come from
+    build: Callable[[documents.Document], Trial]
+
+
+def _filter_stats(base: documents.Document) -> Trial:
+    from bcijax.protocols import GILLINI_SEQUENCE_WITH_REST, count_segments, intentions_from_segments
+    from bcijax.sim.filter_trials import filter_trial_metrics
+
+    intentions = np.asarray(intentions_from_segments(GILLINI_SEQUENCE_WITH_REST))
+    segments = count_segments(intentions)
+    intentions = jnp.asarray(intentions)
+
+    def trial(params, key):
+        m = filter_trial_metrics(params, intentions, key, max_segments=segments)
+        return {
+            f"{name}.{field}": value
+            for name in ("argmax", "smoothing", "cascade")
+            for field, value in getattr(m, name)._asdict().items()
+        }
+
+    return trial
+
+
+def _errp_episode(base: documents.Document) -> Trial:
+    from bcijax.sim import errp as ee
+
+    c = base.config
+    config = ee.EpisodeConfig(
+        n=c["n"], max_actions=c["max_actions"], strategy=c["strategy"], labelling=c["labelling"]
+    )
+    cells = c["n"] * c["n"]
+
+    def trial(params, key):
+        k_goal, k_start, k_run = jax.random.split(key, 3)
+        goal = jax.random.randint(k_goal, (), 0, cells)
+        start = (goal + jax.random.randint(k_start, (), 1, cells)) % cells
+        tabs = ee.tables(config, params.inference)
+        r, _ = ee.online_episode(config, params.inference, params.user, tabs, goal, start, k_run)
+        return {
+            "converged": r.converged,
+            "success": r.success,
+            "wrong_goal": r.converged & ~r.success,
+            "n_actions": r.n_actions,
+            "p_max": r.p_max,
+        }
+
+    return trial
+
+
+def _pick_place(base: documents.Document) -> Trial:
+    from bcijax.sim import pick_place_setup, pick_place_trial
+
+    config, _ = pick_place_setup.from_document(base)
+
+    def trial(params, key):
+        p = params
+        tp = pick_place_trial.TrialParams(
+            mi=p.mi,
+            user=p.user,
+            filter=p.cascade if config.filter == "cascade" else p.argmax,
+            policy=p.policy,
+            ik=p.ik,
+            tasks=p.tasks,
+            q0_rad=p.start.q0_rad,
+            object_m=p.start.object_m,
+            reset_filter_on_switch=p.start.reset_filter_on_switch,
+        )
+        r, _ = pick_place_trial.trial(config, tp, key)
+        ok = r.completed & ~r.failed_grasp & ~r.safety_violated
+        return {
+            "failed": ~ok,
+            "completed": r.completed,
+            "time_s": jnp.where(r.completed, r.time_s, jnp.nan),
+            "time_capped_s": jnp.where(r.completed, r.time_s, p.mi.dt_s * config.n_filter_steps),
+            "failed_grasp": r.failed_grasp,
+            "safety_violated": r.safety_violated,
+            "aborts": r.aborts,
+            "commands": r.commands,
+            "wrong_commands": r.wrong_commands,
+        }
+
+    return trial
+
+
+@functools.lru_cache(maxsize=4)
+def _ik_model(law: str, solver: str):
+    from bcijax.ik import srmtp
+    from bcijax.robots import load_model
+    from bcijax.sim import pick_place_setup
+
+    return srmtp.ik_model(
+        load_model("jaco2_table"), "grasp", law=law, exclude=pick_place_setup.IK_EXCLUDE, solver=solver
+    )
+
+
+def _ik_reach(base: documents.Document) -> Trial:
+    from bcijax.ik import quaternion, srmtp
+    from bcijax.ik.tasks import task_layout
+    from bcijax.sim import pick_place_setup
+
+    model = _ik_model(base.config["law"], base.config["solver"])
+    q0 = jnp.asarray(pick_place_setup.START_Q_RAD)
+    lo, hi = (jnp.asarray(b) for b in IK_TARGET_BOX_M)
+
+    def trial(params, key):
+        ik = params.ik
+        k_p, k_r = jax.random.split(key)
+        p_t = (lo + jax.random.uniform(k_p, (3,)) * (hi - lo)).astype(ik.dt_s.dtype)
+        quat = jax.random.normal(k_r, (4,), ik.dt_s.dtype)
+        R_t = quaternion.to_matrix(quat / jnp.linalg.norm(quat))
+        _, log = srmtp.rollout(model, ik, q0.astype(ik.dt_s.dtype), p_t, R_t, IK_STEPS)
+        layout = task_layout(model, ik.sphere_radii_m.shape[-1])
+        joints = jnp.min(log.sigma[:, layout.joints], initial=jnp.inf)
+        cartesian = jnp.min(log.sigma[:, layout.cartesian], initial=jnp.inf)
+        return {
+            "final_error_m": log.pos_error_m[-1],
+            "min_joint_margin_rad": joints,
+            "min_clearance_m": cartesian,
+            "violated": (joints < -1e-3) | (cartesian < -1e-3),
+            "invalid_steps": jnp.sum(log.invalid),
+        }
+
+    return trial
+
+
+OBJECTIVES: dict[str, Objective] = {
+    o.name: o
+    for o in (
+        Objective(
+            "filter-stats",
+            "filter command metrics over the seed's 4-class protocol",
+            "filters",
+            _filter_stats,
+        ),
+        Objective("errp-episode", "one online ErrP episode, random start and goal", "errp", _errp_episode),
+        Objective(
+            "pick-place", "one closed-loop MI pick and place (kinematic Jaco2)", "pick-place", _pick_place
+        ),
+        Objective(
+            "ik-reach", "one closed-loop IK run to a random target over or below the table", "ik", _ik_reach
+        ),
+    )
+}
+
+
+def get(name: object, file: str = "<spec>") -> Objective:
+    """The objective called ``name`` (:class:`~bcijax.paramfile.ParamFileError` otherwise)."""
+    if name not in OBJECTIVES:
+        raise paramfile.ParamFileError(
+            file, "objective", name, f"unknown objective; registered: {', '.join(OBJECTIVES)}"
+        )
+    return OBJECTIVES[name]

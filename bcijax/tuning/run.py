@@ -1,0 +1,116 @@
+"""``bcijax tune SPEC``: dispatch a tuning spec to its method and write its outputs.
+
+- ``method = "cmaes"`` (default): :func:`bcijax.tuning.es.tune_cmaes`, any objective;
+- ``method = "gradient"``: :func:`bcijax.tuning.gradient.tune_gradient`, the ``filter-stats``
+  objective's cascade leaves, Adam on the sigmoid-relaxed objective (``steps``, ``learning_rate``,
+  ``temperature = [T0, T1]``, ``trials``, ``holdout_trials`` in ``[tune]``).
+
+Both write ``history.parquet``, ``convergence.png``, ``holdout.parquet`` (start against tuned on fresh
+seeds, with 95% CIs) and ``best.toml`` (a parameter file that ``bcijax params check`` accepts).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from bcijax import documents, paramfile
+from bcijax.sweeps import spec as specs
+from bcijax.tuning import es
+
+
+def _gradient(spec: specs.Spec, out: Path) -> es.TuneResult:
+    from bcijax.tuning import gradient
+
+    t, file = spec.tune, spec.file
+    if spec.objective != "filter-stats":
+        raise paramfile.ParamFileError(
+            file, "tune.method", "gradient", "gradient tuning takes the filter-stats objective"
+        )
+    allowed = {"method", "steps", "learning_rate", "temperature", "holdout_trials"}
+    for key in t:
+        if key not in allowed:
+            raise paramfile.ParamFileError(
+                file, f"tune.{key}", t[key], f"not a gradient-tuning key ({sorted(allowed)})"
+            )
+    temperature = t.get("temperature", [0.05, 0.005])
+    if not (isinstance(temperature, list) and len(temperature) == 2 and all(x > 0 for x in temperature)):
+        raise paramfile.ParamFileError(file, "tune.temperature", temperature, "must be [T0, T1], both > 0")
+    paths = [v.path for v in spec.vary]
+    bounds = {v.path: (v.lo, v.hi) for v in spec.vary}
+    r = gradient.tune_gradient(
+        spec.base,
+        paths,
+        bounds,
+        steps=int(t.get("steps", 60)),
+        trials=spec.trials,
+        seed=spec.seed,
+        learning_rate=float(t.get("learning_rate", 0.05)),
+        temperature=(float(temperature[0]), float(temperature[1])),
+        heldout_trials=int(t.get("holdout_trials", spec.trials)),
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    r.history.to_parquet(out / "history.parquet", index=False)
+    best_values = r.history.iloc[r.best_step]
+    holdout = pd.DataFrame(
+        [
+            {
+                "point": "start",
+                "J": r.start_heldout.mean,
+                "J.lo": r.start_heldout.lo,
+                "J.hi": r.start_heldout.hi,
+            },
+            {
+                "point": "tuned",
+                "J": r.tuned_heldout.mean,
+                "J.lo": r.tuned_heldout.lo,
+                "J.hi": r.tuned_heldout.hi,
+            },
+            {
+                "point": "start - tuned",
+                "J": r.improvement_heldout.mean,
+                "J.lo": r.improvement_heldout.lo,
+                "J.hi": r.improvement_heldout.hi,
+            },
+        ]
+    )
+    holdout.to_parquet(out / "holdout.parquet", index=False)
+    header = "tuned by bcijax tune (gradient): " + ", ".join(f"{p} = {best_values[p]:.6g}" for p in paths)
+    documents.save(r.best, out / "best.toml", header=header)
+    _plot_gradient(r.history, out / "convergence.png")
+    summary = (
+        f"exact J (lower is better) on fresh trials: start {r.start_heldout.mean:.4g} "
+        f"[{r.start_heldout.lo:.4g}, {r.start_heldout.hi:.4g}], tuned {r.tuned_heldout.mean:.4g} "
+        f"[{r.tuned_heldout.lo:.4g}, {r.tuned_heldout.hi:.4g}]; best: "
+        + ", ".join(f"{p} = {best_values[p]:.4g}" for p in paths)
+        + f"; wrote {out}/best.toml"
+    )
+    return es.TuneResult(out, r.best, r.history, holdout, summary)
+
+
+def _plot_gradient(history: pd.DataFrame, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(history.step, history.relaxed, label="relaxed J (annealed)")
+    exact = history.dropna(subset=["exact"])
+    ax.plot(exact.step, exact.exact, "o-", label="exact J")
+    ax.set(xlabel="Adam step", ylabel="J (lower is better)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_tune(spec: specs.Spec, out: Path, executor=None) -> es.TuneResult:
+    """Run the tuning spec ``spec`` into ``out``."""
+    method = spec.tune.get("method", "cmaes")
+    if method == "cmaes":
+        return es.tune_cmaes(spec, Path(out), executor)
+    if method == "gradient":
+        return _gradient(spec, Path(out))
+    raise paramfile.ParamFileError(spec.file, "tune.method", method, "must be cmaes or gradient")
+
+
+__all__ = ["run_tune"]
