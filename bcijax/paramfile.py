@@ -202,11 +202,14 @@ def dumps(mapping: Mapping[str, object], width: int = 100) -> str:
             j += 1
         tokens = [t for r in rows for t in r]
         one = line[:-1] + _compact(tokens[:-1]) + "]"
-        if len(one) <= width or len(rows) < 3:
+        nested = any(r[0] == "[" for r in rows[:-1])
+        if len(one) <= width:
             out.append(one)
-        else:
+        elif nested:  # one line per row
             out.append(line)
             out.extend("    " + _compact(r[1:]) + "," for r in rows[:-1])
             out.append("]")
+        else:  # a long vector: tomli-w's one element per line
+            out.extend(lines[i:j])
         i = j
     return "\n".join(out) + "\n"

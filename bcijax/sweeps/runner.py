@@ -77,13 +77,18 @@ def item_keys(seed: int, trial: np.ndarray) -> jax.Array:
 
 
 def compute_chunk(task: ChunkTask, device: jax.Device | None = None) -> dict[str, np.ndarray]:
-    """The metrics of a chunk's items, ``{metric: (valid,) float64}`` (plus point and trial)."""
-    fn = _compiled(task.objective, json.dumps(task.base, sort_keys=True))
-    params = jax.tree.map(lambda a: a[task.point], task.points)
-    keys = item_keys(task.seed, task.trial)
-    if device is not None:
-        params, keys = jax.device_put((params, keys), device)
-    out = jax.device_get(fn(params, keys))
+    """The metrics of a chunk's items, ``{metric: (valid,) float64}`` (plus point and trial).
+
+    Runs with 64-bit JAX types exactly when the base document is float64, whatever the process's
+    ``jax_enable_x64`` says (a test process, a Dask worker), so that a chunk's rows do not depend on
+    where it ran."""
+    with jax.enable_x64(task.base["dtype"] == "float64"):
+        fn = _compiled(task.objective, json.dumps(task.base, sort_keys=True))
+        params = jax.tree.map(lambda a: a[task.point], task.points)
+        keys = item_keys(task.seed, task.trial)
+        if device is not None:
+            params, keys = jax.device_put((params, keys), device)
+        out = jax.device_get(fn(params, keys))
     rows = {"point": task.point[: task.valid], "trial": task.trial[: task.valid]}
     rows.update({k: np.asarray(v, np.float64)[: task.valid] for k, v in sorted(out.items())})
     return rows
