@@ -11,6 +11,7 @@ from bcijax.studies import (  # noqa: F401  (registration)
     jaquier_sweep,
     jaquier_table2,
     jaquier_wam,
+    tune_showcase,
 )
 from bcijax.studies.registry import STUDIES, Study, UnknownStudy, get, register
 

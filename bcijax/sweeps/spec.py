@@ -134,8 +134,14 @@ def _vary(file: str, path: str, raw: object, design: str, leaves: list[str]) -> 
     return Vary(path, None, lo, hi, num, log)
 
 
-def parse(raw: Mapping[str, Any], file: str = "<spec>", root: Path | None = None) -> Spec:
-    """Validate a spec mapping (``root``: where a relative ``base`` path is found)."""
+def parse(
+    raw: Mapping[str, Any],
+    file: str = "<spec>",
+    root: Path | None = None,
+    base: documents.Document | None = None,
+) -> Spec:
+    """Validate a spec mapping (``root``: where a relative ``base`` path is found; ``base``: a document
+    to use instead of a ``base`` file, e.g. a study's ``--params``)."""
     for key in raw:
         if key not in _TOP:
             near = difflib.get_close_matches(key, _TOP, n=1)
@@ -146,7 +152,14 @@ def parse(raw: Mapping[str, Any], file: str = "<spec>", root: Path | None = None
             file, "objective", paramfile._NO_VALUE, f"missing: one of {', '.join(objectives.OBJECTIVES)}"
         )
     objective = objectives.get(raw["objective"], file)
-    if "base" in raw:
+    if base is not None:
+        if "base" in raw:
+            raise _err(file, "base", raw["base"], "give a base file or a base document, not both")
+        if base.kind != objective.kind:
+            raise _err(
+                file, "objective", objective.name, f"needs a {objective.kind!r} base, got {base.kind!r}"
+            )
+    elif "base" in raw:
         base_path = Path(raw["base"])
         if not base_path.is_absolute() and root is not None:
             base_path = root / base_path

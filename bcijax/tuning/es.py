@@ -64,6 +64,13 @@ class Goal(NamedTuple):
             f = f + self.penalty * np.maximum(0.0, np.asarray(means[metric]) - bound)
         return f
 
+    def score(self, values: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The objective without the constraints' penalty (per trial: a constraint bounds a mean)."""
+        f = self.sign * np.asarray(values[self.metric], np.float64)
+        if self.then:
+            f = f + self.then_weight * np.asarray(values[self.then], np.float64)
+        return f
+
     def feasible(self, means: Mapping[str, np.ndarray]) -> np.ndarray:
         ok = np.ones(np.shape(means[self.metric]), bool)
         for metric, bound in self.constraints:
@@ -273,17 +280,23 @@ def _finish(spec, s: Settings, out: Path, executor, start, best, history, metric
     pts = np.stack([start, best])
     _, trials, _ = evaluate(spec, pts, s.holdout_trials, HOLDOUT_SEED, out / "evals" / "holdout", executor)
     rows = []
+    score = {}  # per trial: the objective without the constraints' penalty (a penalty is on means)
     for name, index in (("start", 0), ("tuned", 1)):
-        group = trials[trials.point == index]
+        group = trials[trials.point == index].sort_values("trial")
+        score[index] = s.goal.score({m: group[m].to_numpy() for m in metrics})
         row: dict[str, object] = {"point": name}
         row.update({v.path: pts[index, j] for j, v in enumerate(spec.vary)})
-        fitness = s.goal.fitness({m: group[m].to_numpy() for m in metrics})
-        ci = mean_ci(fitness)
-        row.update({"fitness": ci.mean, "fitness.lo": ci.lo, "fitness.hi": ci.hi, "n": len(group)})
+        means = {m: group[m].to_numpy().mean() for m in metrics}
+        ci = mean_ci(score[index])
+        row.update({"fitness": float(s.goal.fitness(means)), "feasible": bool(s.goal.feasible(means))})
+        row.update({"score": ci.mean, "score.lo": ci.lo, "score.hi": ci.hi, "n": len(group)})
         for m in metrics:
             c = mean_ci(group[m].to_numpy())
             row.update({m: c.mean, f"{m}.lo": c.lo, f"{m}.hi": c.hi})
         rows.append(row)
+    # the same trial keys for both points (common random numbers): the paired difference per trial
+    diff = mean_ci(score[0] - score[1])
+    rows.append({"point": "start - tuned", "score": diff.mean, "score.lo": diff.lo, "score.hi": diff.hi})
     holdout = pd.DataFrame(rows)
     best_doc = specs.point_documents(spec, best[None])[0]
     documents.save(
@@ -301,7 +314,9 @@ def _finish(spec, s: Settings, out: Path, executor, start, best, history, metric
         f"[{h.loc['start', s.goal.metric + '.lo']:.4g}, {h.loc['start', s.goal.metric + '.hi']:.4g}], tuned "
         f"{h.loc['tuned', s.goal.metric]:.4g} [{h.loc['tuned', s.goal.metric + '.lo']:.4g}, "
         f"{h.loc['tuned', s.goal.metric + '.hi']:.4g}] on {s.holdout_trials} fresh trials each; "
-        + ", ".join(f"{m} {h.loc['start', m]:.3g} -> {h.loc['tuned', m]:.3g}" for m, _ in s.goal.constraints)
+        + f"paired gain (start - tuned, > 0: tuned better) {diff.mean:.4g} [{diff.lo:.4g}, {diff.hi:.4g}]"
+        + "".join(f"; {m} {h.loc['start', m]:.3g} -> {h.loc['tuned', m]:.3g}" for m, _ in s.goal.constraints)
+        + f"; feasible: start {h.loc['start', 'feasible']}, tuned {h.loc['tuned', 'feasible']}"
         + "; best: "
         + ", ".join(f"{v.path} = {best[j]:.4g}" for j, v in enumerate(spec.vary))
         + f"; wrote {out}/best.toml"
@@ -320,11 +335,12 @@ def _plot(history: pd.DataFrame, holdout: pd.DataFrame, goal: Goal, path: Path) 
     ax1.plot(inc.generation, inc.fitness, "s-", label="incumbent (re-evaluated)")
     ax1.set(xlabel="generation", ylabel="fitness (lower is better)")
     ax1.legend(fontsize=7)
-    x = np.arange(len(holdout))
-    err = [holdout.fitness - holdout["fitness.lo"], holdout["fitness.hi"] - holdout.fitness]
-    ax2.bar(x, holdout.fitness, yerr=err, capsize=4, color=["0.6", "tab:blue"])
-    ax2.set_xticks(x, holdout.point)
-    ax2.set(ylabel="held-out fitness (95% CI)", title=f"goal: {goal.metric}", xlabel="")
+    pair = holdout[holdout.point.isin(["start", "tuned"])]
+    x = np.arange(len(pair))
+    err = [pair.score - pair["score.lo"], pair["score.hi"] - pair.score]
+    ax2.bar(x, pair.score, yerr=err, capsize=4, color=["0.6", "tab:blue"])
+    ax2.set_xticks(x, pair.point)
+    ax2.set(ylabel="held-out objective (95% CI)", title=f"goal: {goal.metric}", xlabel="")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

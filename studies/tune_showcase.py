@@ -1,0 +1,116 @@
+"""``tune-errp`` and ``tune-cascade``: CMA-ES tuning runs (:mod:`bcijax.tuning.es`) as registered studies.
+
+- ``tune-errp``: tau and p_c of the ErrP goal inference (seed 001) for the seed's mean online user
+  (the ``errp`` document's user: :data:`bcijax.papers.jaquier.MEAN`), fewest actions to converge
+  subject to a wrong-goal rate of at most 5% (objective ``errp-episode``: a random start and goal per
+  episode on the 5 x 5 grid). Start: the seed's tau 1, p_c 0.9.
+- ``tune-cascade``: both cascade filters' gain ``chi`` and command threshold (eq. 4) on the
+  closed-loop pick and place (objective ``pick-place``, kinematic Jaco2, the default MI user), the
+  shortest restricted mean completion time (``time_capped_s``: the time of a completed run, the 120 s
+  limit for a run that is not completed, i.e. the area under the survival curve up to the limit). It
+  rewards fewer failures and faster runs together and is far less noisy than the failure rate alone
+  at the dozen trials per candidate a few minutes allow. Start: the seed's parameters (section III.B).
+
+The study's parameter file (``--params``) is the base document; the study's ``trials`` is the number
+of trials per candidate evaluation. Each writes the tuning run's folder (history, convergence figure,
+held-out start-vs-tuned table with 95% CIs, ``best.toml``) and a copy of the tuned file as
+``tuned.toml``, a file every study of the same kind and the robot loop load with ``--params``.
+``tune-errp`` runs a second search with the greedy strategy's exploration probability ``epsilon``
+tuned as well (``tuning-epsilon/``, ``tuned-epsilon.toml``).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from bcijax import documents
+from bcijax.studies.output import save_table
+from bcijax.studies.registry import register
+from bcijax.sweeps import spec as specs
+from bcijax.tuning import es
+
+ERRP_SPEC = {
+    "objective": "errp-episode",
+    "seed": 0,
+    "chunk": 500,
+    "vary": {
+        "inference.tau": {"lo": 0.1, "hi": 10.0, "log": True},
+        "inference.conv_p": {"lo": 0.6, "hi": 0.99},
+    },
+    "tune": {
+        "minimize": "n_actions",
+        "constraints": [{"metric": "wrong_goal", "max": 0.05}],
+        "generations": 12,
+        "population": 10,
+        "reeval_trials": 1000,
+        "holdout_trials": 4000,
+    },
+}
+
+CASCADE_LEAVES = ("chi", "command_threshold")
+CASCADE_BOUNDS = {
+    "chi": (0.25, 4.0, True),
+    "phi": (0.2, 0.95, False),
+    "command_threshold": (0.15, 0.45, False),
+}
+CASCADE_SPEC = {
+    "objective": "pick-place",
+    "seed": 0,
+    "chunk": 12,
+    "vary": {
+        f"cascade.{f}.{leaf}": {
+            "lo": CASCADE_BOUNDS[leaf][0],
+            "hi": CASCADE_BOUNDS[leaf][1],
+            "log": CASCADE_BOUNDS[leaf][2],
+        }
+        for f in ("direction", "sense")
+        for leaf in CASCADE_LEAVES
+    },
+    "tune": {
+        "minimize": "time_capped_s",
+        "generations": 5,
+        "population": 6,
+        "reeval_trials": 12,
+        "holdout_trials": 60,
+    },
+}
+
+
+#: tune-errp's second run: the greedy strategy's exploration probability tuned as well
+ERRP_EPSILON = {"inference.epsilon": {"lo": 0.0, "hi": 0.5}}
+
+
+def _run(
+    raw: dict, name: str, trials: int, out: Path, doc: documents.Document, seed: int, tag: str = ""
+) -> str:
+    spec = specs.parse({**raw, "trials": trials, "seed": seed}, f"<study {name}{tag}>", base=doc)
+    folder = out / f"tuning{tag}"
+    shutil.rmtree(folder, ignore_errors=True)  # a study recomputes (bcijax tune resumes)
+    result = es.tune_cmaes(spec, folder)
+    shutil.copyfile(result.out / "best.toml", out / f"tuned{tag}.toml")
+    save_table(result.holdout, out, f"holdout{tag}")
+    return result.summary
+
+
+@register(
+    "tune-errp",
+    "CMA-ES on tau and p_c: fewest ErrP actions with a wrong-goal rate <= 5% (seed 001 mean online user)",
+    default_trials=400,
+    kind="errp",
+)
+def run_errp(trials: int, seed: int, out: Path, params: documents.Document) -> str:
+    main = _run(ERRP_SPEC, "tune-errp", trials, out, params, seed)
+    wider = {**ERRP_SPEC, "vary": {**ERRP_SPEC["vary"], **ERRP_EPSILON}}
+    second = _run(wider, "tune-errp", trials, out, params, seed, tag="-epsilon")
+    return f"tau, p_c: {main} | tau, p_c, epsilon: {second}"
+
+
+@register(
+    "tune-cascade",
+    "CMA-ES on both cascade filters (chi, threshold): shortest restricted mean pick-and-place time",
+    default_trials=10,
+    kind="pick-place",
+)
+def run_cascade(trials: int, seed: int, out: Path, params: documents.Document) -> str:
+    return _run(CASCADE_SPEC, "tune-cascade", trials, out, params, seed)
