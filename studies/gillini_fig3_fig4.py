@@ -1,6 +1,9 @@
 """``gillini-fig3`` and ``gillini-fig4``: one synthetic 40 s trial of LEFT, FORWARD, RIGHT, BACKWARD
 (10 s each, seed 000 section III.B) through the cascade and the raw argmax.
 
+Both take everything from their ``filters`` document (user, argmax, cascade; the smoothing baseline is
+run but not shown): the file sets every parameter, the studies vary none.
+
 Fig. 3: inputs and outputs of both cascade filters over time. Fig. 4: the desired commands, the raw
 argmax commands and the cascade commands for the same classifier output (a gap where there is none).
 """
@@ -8,6 +11,7 @@ argmax commands and the cascade commands for the same classifier output (a gap w
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -18,9 +22,12 @@ import pandas as pd
 from bcijax.commands import CLASSES_4, Command
 from bcijax.metrics import command_metrics
 from bcijax.protocols import CLASSIFIER_RATE_HZ, GILLINI_SEQUENCE, count_segments, intentions_from_segments
-from bcijax.sim.filter_trials import FilterTrialLog, default_filter_trial_params, filter_trial
+from bcijax.sim.filter_trials import FilterTrialLog, FilterTrialParams, filter_trial
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
+
+if TYPE_CHECKING:
+    from bcijax.documents import Document
 
 COLORS = {
     Command.LEFT: "tab:blue",
@@ -30,10 +37,9 @@ COLORS = {
 }
 
 
-def gillini_trial(seed: int) -> tuple[np.ndarray, np.ndarray, FilterTrialLog]:
-    """Time (s), intentions and the log of one trial of the seed's filter protocol."""
+def gillini_trial(seed: int, params: FilterTrialParams) -> tuple[np.ndarray, np.ndarray, FilterTrialLog]:
+    """Time (s), intentions and the log of one trial of the seed's filter protocol with ``params``."""
     intentions = intentions_from_segments(GILLINI_SEQUENCE)
-    params = default_filter_trial_params()
     log = jax.jit(filter_trial)(params, jnp.asarray(intentions), jax.random.key(seed))
     log = jax.tree.map(np.asarray, log)
     time_s = np.arange(intentions.size) / CLASSIFIER_RATE_HZ
@@ -58,11 +64,11 @@ def _shade_segments(ax, time_s: np.ndarray, intentions: np.ndarray) -> None:
     "inputs and outputs of both cascade filters over one 40 s trial, seed 000 Fig. 3",
     kind="filters",
 )
-def run_fig3(trials: int, seed: int, out: Path) -> str:
-    time_s, intentions, log = gillini_trial(seed)
+def run_fig3(trials: int, seed: int, out: Path, params: Document) -> str:
+    time_s, intentions, log = gillini_trial(seed, params.params)
     c = log.cascade
-    omega1 = float(default_filter_trial_params().cascade.direction.command_threshold)
-    omega2 = float(default_filter_trial_params().cascade.sense.command_threshold)
+    omega1 = float(params.params.cascade.direction.command_threshold)
+    omega2 = float(params.params.cascade.sense.command_threshold)
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
     for ax, x, y, omega, name in (
@@ -101,8 +107,8 @@ def run_fig3(trials: int, seed: int, out: Path) -> str:
     "desired, raw-argmax and cascade commands for the same trial, seed 000 Fig. 4",
     kind="filters",
 )
-def run_fig4(trials: int, seed: int, out: Path) -> str:
-    time_s, intentions, log = gillini_trial(seed)
+def run_fig4(trials: int, seed: int, out: Path, params: Document) -> str:
+    time_s, intentions, log = gillini_trial(seed, params.params)
     rows = (
         ("desired", intentions),
         ("without filters (argmax)", log.argmax),

@@ -9,13 +9,19 @@ completes the task within 120 s (``gillini-table1``), so this figure uses a user
 :data:`bcijax.papers.gillini.FIG7_ACCURACY` and the first of
 :data:`~bcijax.papers.gillini.FIG7_CANDIDATES` trials (keys from ``--seed``) that completes. The 16 Hz
 log of that run is written as CSV.
+
+The trial is the ``pick-place`` document's, always with its cascade (``config.filter`` is not used:
+the figure is of the filter cascade); the study sets the MI user's accuracy to :data:`ACCURACY` on top
+of the document's user and keeps every other parameter of the file.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
+import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -26,18 +32,21 @@ from bcijax.policies.mode_machine import Mode
 from bcijax.sim import pick_place_setup, pick_place_trial
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
-from bcijax.users import mi_user_params
+
+if TYPE_CHECKING:
+    from bcijax.documents import Document
 
 ACCURACY = gillini.FIG7_ACCURACY
 COLORS = {Mode.ROBOT: "tab:green", Mode.USER_2D: "tab:blue", Mode.USER_1D: "tab:red"}
 CANDIDATES = gillini.FIG7_CANDIDATES
 
 
-def completed_run(seed: int):
+def completed_run(seed: int, doc: Document):
     """(key index, completed, params, log) of the first successful trial among :data:`CANDIDATES`
-    (tried one by one with the logging trial; the first candidate's log if none succeeds)."""
-    config, params = pick_place_setup.experiment("cascade", log=True)
-    params = params._replace(mi=mi_user_params(4, accuracy=ACCURACY))
+    (tried one by one with the logging trial; the first candidate's log if none succeeds) of the
+    ``pick-place`` document ``doc`` with its cascade and the user's accuracy :data:`ACCURACY`."""
+    config, params = pick_place_setup.from_document(doc, filter="cascade", log=True)
+    params = params._replace(mi=params.mi._replace(accuracy=jnp.full_like(params.mi.accuracy, ACCURACY)))
     keys = jax.random.split(jax.random.PRNGKey(seed), CANDIDATES)
     trial = pick_place_trial.trial_fn(config)
     for index, key in enumerate(keys):
@@ -52,8 +61,8 @@ def completed_run(seed: int):
     "end-effector path of one pick-and-place run coloured by control mode (seed Fig. 7)",
     kind="pick-place",
 )
-def run(trials: int, seed: int, out: Path) -> str:
-    index, completed, params, log = completed_run(seed)
+def run(trials: int, seed: int, out: Path, params: Document) -> str:
+    index, completed, params, log = completed_run(seed, params)
     table = pick_place_trial.log_table(log)
     save_table(table, out, "fig7_log")
     p = np.asarray(log.p_ee_m)

@@ -5,12 +5,17 @@ The protocol is the seed's LEFT, FORWARD, RIGHT, BACKWARD (10 s each) preceded b
 false commands during rest are measured too. A fourth row runs the cascade with ``step_scale = 1/16``
 (the reference implementation's Euler step, without its reset), to show why the seed's literal eq. 1
 (``step_scale = 1``) is the default: with small steps the outer attractors are absorbing.
+
+Every filter and the user come from the ``filters`` document; the fourth row is the document's cascade
+with the study setting ``step_scale = 1/16`` on both filters (for the default document, the seed's
+cascade at the reference implementation's step).
 """
 
 from __future__ import annotations
 
 import functools
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -19,13 +24,16 @@ import numpy as np
 import pandas as pd
 
 from bcijax.batch import map_chunked
-from bcijax.filters import cascade_params, dynamic_params
+from bcijax.filters import CascadeParams
 from bcijax.metrics import CommandMetrics
 from bcijax.protocols import GILLINI_SEQUENCE_WITH_REST, count_segments, intentions_from_segments
-from bcijax.sim.filter_trials import default_filter_trial_params, filter_trial_metrics
+from bcijax.sim.filter_trials import FilterTrialParams, filter_trial_metrics
 from bcijax.stats import mean_ci
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
+
+if TYPE_CHECKING:
+    from bcijax.documents import Document
 
 METRIC_LABELS = {
     "accuracy": "time with the correct command",
@@ -39,25 +47,28 @@ METRIC_LABELS = {
 }
 
 
-def small_step_cascade():
-    """The seed's cascade with the reference implementation's dt = 1/16 on both filters."""
-    return cascade_params(
-        dynamic_params(omega=0.3, psi=0.2, chi=2.0, phi=0.6, step_scale=1 / 16),
-        dynamic_params(omega=0.3, psi=0.1, chi=1.0, phi=0.7, step_scale=1 / 16),
-    )
+def small_step_cascade(cascade: CascadeParams) -> CascadeParams:
+    """``cascade`` with the reference implementation's dt = 1/16 (``step_scale``) on both filters (for
+    the seed's cascade, equal leaf for leaf to ``dynamic_params(..., step_scale=1 / 16)`` per filter)."""
+
+    def small(p):
+        return p._replace(step_scale=jnp.full_like(p.step_scale, 1 / 16))
+
+    return cascade._replace(direction=small(cascade.direction), sense=small(cascade.sense))
 
 
-def per_trial_metrics(trials: int, seed: int, chunk_size: int = 512) -> pd.DataFrame:
-    """One row per (trial, filter) with every :class:`CommandMetrics` field."""
+def per_trial_metrics(
+    trials: int, seed: int, params: FilterTrialParams, chunk_size: int = 512
+) -> pd.DataFrame:
+    """One row per (trial, filter) with every :class:`CommandMetrics` field, trials run with ``params``."""
     intentions = jnp.asarray(intentions_from_segments(GILLINI_SEQUENCE_WITH_REST))
     fn = functools.partial(filter_trial_metrics, max_segments=count_segments(np.asarray(intentions)))
     keys = jax.random.split(jax.random.key(seed), trials)
-    params = default_filter_trial_params()
     seed_run = map_chunked(fn, keys, shared=(params, intentions), chunk_size=chunk_size, progress="trials")
     small = map_chunked(
         fn,
         keys,
-        shared=(params._replace(cascade=small_step_cascade()), intentions),
+        shared=(params._replace(cascade=small_step_cascade(params.cascade)), intentions),
         chunk_size=chunk_size,
         progress="trials (step 1/16)",
     )
@@ -115,8 +126,8 @@ def plot(summary: pd.DataFrame):
     default_trials=1000,
     kind="filters",
 )
-def run(trials: int, seed: int, out: Path) -> str:
-    per_trial = per_trial_metrics(trials, seed)
+def run(trials: int, seed: int, out: Path, params: Document) -> str:
+    per_trial = per_trial_metrics(trials, seed, params.params)
     summary = summarise(per_trial)
     save_table(per_trial, out, "filter_stats_per_trial")
     save_table(summary, out, "filter_stats_summary")

@@ -16,11 +16,16 @@ rate (Wilson 95% CI) and its causes, aborts per run, next to the seed's Table I 
 over the user's accuracy (``trials // 5`` runs per point; ``trials`` below 100) shows what kind of user
 the seed's numbers imply. The default size is :data:`~bcijax.papers.gillini.TABLE1_TRIALS` runs per
 condition (the main job); ``--trials 1000`` is the full study (docs/pick-place.md).
+
+Both conditions are the ``pick-place`` document's trial (:func:`~bcijax.sim.pick_place_setup.from_document`
+with its cascade, then with its argmax; ``config.filter`` is not used, the study runs both); the main
+condition keeps the document's MI user, and the accuracy sweep sets the user's accuracy on top of it.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -34,7 +39,9 @@ from bcijax.sim import arm_check, pick_place_setup, pick_place_trial
 from bcijax.stats import mean_ci, proportion_ci
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
-from bcijax.users import mi_user_params
+
+if TYPE_CHECKING:
+    from bcijax.documents import Document
 
 LABELS = {"cascade": "with filters (cascade)", "argmax": "without filters (raw argmax)"}
 FILTERS = ("cascade", "argmax")
@@ -48,13 +55,21 @@ def judge() -> arm_check.ArmCheck:
     return arm_check.arm_check(load_model("jaco2_table"), obstacles=("table",))
 
 
-def trials_tables(filter: str, trials: int, n_sweep: int, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Per-trial rows of the main condition (``trials`` runs at the default accuracy, keys from
-    ``seed``) and of the accuracy sweep (``n_sweep`` runs per accuracy, the same keys from ``seed + 1``
-    at every accuracy), all in one batch with one accuracy per trial (one compilation per filter)."""
-    config, params = pick_place_setup.experiment(filter)
+def user_accuracy(doc: Document) -> float:
+    """The main condition's 4-class accuracy: the document's MI user's (as the file writes it)."""
+    return float(str(np.asarray(doc.params.mi.accuracy)[()]))
+
+
+def trials_tables(
+    filter: str, trials: int, n_sweep: int, seed: int, doc: Document
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Per-trial rows of the main condition (``trials`` runs of the ``pick-place`` document ``doc``,
+    keys from ``seed``) and of the accuracy sweep (``n_sweep`` runs per accuracy, the same keys from
+    ``seed + 1`` at every accuracy), all in one batch with one accuracy per trial (one compilation per
+    filter)."""
+    config, params = pick_place_setup.from_document(doc, filter=filter)
     accuracies = np.concatenate(
-        [np.full(trials, gillini.USER_ACCURACY), np.repeat(gillini.SWEEP_ACCURACIES, n_sweep)]
+        [np.full(trials, user_accuracy(doc)), np.repeat(gillini.SWEEP_ACCURACIES, n_sweep)]
     )
     keys = jnp.concatenate(
         [
@@ -66,7 +81,7 @@ def trials_tables(filter: str, trials: int, n_sweep: int, seed: int) -> tuple[pd
     )
     n = len(accuracies)
     batch = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
-    batch = batch._replace(mi=mi_user_params(4, accuracy=accuracies))
+    batch = batch._replace(mi=batch.mi._replace(accuracy=jnp.asarray(accuracies, params.mi.accuracy.dtype)))
     chunk = trials if trials < 100 else min(CHUNK, n)
     r, m = pick_place_trial.judged_trials(
         config,
@@ -135,16 +150,15 @@ def summarise(table: pd.DataFrame) -> dict:
     default_trials=gillini.TABLE1_TRIALS,
     kind="pick-place",
 )
-def run(trials: int, seed: int, out: Path) -> str:
+def run(trials: int, seed: int, out: Path, params: Document) -> str:
     n_sweep = trials if trials < 100 else trials // gillini.SWEEP_DIVISOR
-    tables = {f: trials_tables(f, trials, n_sweep, seed) for f in FILTERS}
+    main_accuracy = user_accuracy(params)
+    tables = {f: trials_tables(f, trials, n_sweep, seed, params) for f in FILTERS}
     per_trial = pd.concat([tables[f][0] for f in FILTERS])
     save_table(per_trial, out, "table1_trials")
     rows = []
     for f in FILTERS:
-        rows.append(
-            {"source": "bcijax", "filter": f, "accuracy": gillini.USER_ACCURACY, **summarise(tables[f][0])}
-        )
+        rows.append({"source": "bcijax", "filter": f, "accuracy": main_accuracy, **summarise(tables[f][0])})
         rows.append({"source": "seed Table I", "filter": f, "accuracy": np.nan, **gillini.table1_row(f)})
     summary = pd.DataFrame(rows)
     save_table(summary, out, "table1_summary")
@@ -169,7 +183,7 @@ def run(trials: int, seed: int, out: Path) -> str:
         f"(seed: {gillini.table1_row(f)['time_mean_s']:.0f} s, {gillini.table1_row(f)['failure_rate']:.0%})"
         for f in FILTERS
     ]
-    return f"{trials} runs per condition at accuracy {gillini.USER_ACCURACY}; " + "; ".join(parts)
+    return f"{trials} runs per condition at accuracy {main_accuracy}; " + "; ".join(parts)
 
 
 def _plot(per_trial: pd.DataFrame, sweep: pd.DataFrame, out: Path) -> None:

@@ -1,6 +1,6 @@
 """``ik-safety``: closed-loop set-based IK runs at hard targets, judged by MuJoCo C on the whole arm.
 
-Each scenario is one closed-loop run on the Jaco2 table scene (kinematic plant, dt = 0.02 s), replayed
+Each scenario is one closed-loop run on the Jaco2 table scene (kinematic plant, the document's dt_s), replayed
 under every solver and law (``svd`` vmapped, ``cholesky`` batch-last, x ``srmtp``/``recursive``), float32.
 The target kinds cycle:
 
@@ -14,14 +14,19 @@ The target kinds cycle:
 
 Orientations are uniformly random (``near limit``: that pose's). Every start is inside every set: each
 arm geom at least :data:`START_CLEARANCE_M` from each obstacle by MuJoCo, the limited joints outside
-their activation band (``near limit``: one inside it). Gains are the defaults in every fourth scenario,
-otherwise random in :data:`GAIN_RANGES`. Every eighth scenario runs :data:`LONG_STEPS` steps, the others
-:data:`SHORT_STEPS`.
+their activation band (``near limit``: one inside it). Gains are the document's (by default the
+library's) in every fourth scenario, otherwise random in :data:`GAIN_RANGES`. Every eighth scenario runs
+:data:`LONG_STEPS` steps, the others :data:`SHORT_STEPS`.
 
 Judged by :mod:`bcijax.sim.arm_check` (MuJoCo C only): per run the worst joint-range margin (jnt_range),
 velocity margin (the actuators' ctrlrange) and signed distance of every arm geom to every obstacle
 (``mj_geomDistance``); tables by solver x law x target kind with the largest violations and the runs
 beyond :data:`TOLERANCE_M` / :data:`TOLERANCE_RAD`.
+
+The ``ik`` document's IK parameters are the base of every run: the study samples the gains of
+:data:`GAIN_RANGES` (the document's values in every fourth scenario, the "default" gains) and keeps the
+file's other fields (margins, activations, dt, obstacles...). The document's ``config`` (law, solver)
+is not used: the study runs every solver and law (:data:`CONFIGS`).
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -39,12 +45,16 @@ import numpy as np
 import pandas as pd
 
 from bcijax.ik import kinematics, quaternion, srmtp
+from bcijax.ik.model import IK_SPEC, IKParams
 from bcijax.ik.tasks import task_layout
 from bcijax.robots import load_model
 from bcijax.sim import arm_check
 from bcijax.sim.plant import KINEMATIC
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
+
+if TYPE_CHECKING:
+    from bcijax.documents import Document
 
 SHORT_STEPS = 250  # steps of most runs (5 s)
 LONG_STEPS = 2000  # steps of every eighth run (40 s), in segments of SHORT_STEPS
@@ -64,13 +74,6 @@ GAIN_RANGES = {
     "joint_activation_rad": (0.02, 0.2, "linear"),
 }
 ZERO_SHARE = {"k_ori": 0.1, "damping_max": 0.2}
-DEFAULT_GAINS = {
-    "k_pos": 2.0,
-    "k_ori": 2.0,
-    "damping_max": 0.05,
-    "damping_eps": 0.02,
-    "joint_activation_rad": 0.05,
-}
 JUMP_BOX_M = ((-1.0, -0.8, -0.4), (0.7, 0.8, 1.0))  # where the jumping targets fall (world frame)
 SHOULDER_M = (0.0, 0.0, 0.2755)
 
@@ -80,9 +83,23 @@ def ik_setup(mj, solver: str, law: str):
     return srmtp.ik_model(mj, "grasp", law=law, solver=solver)
 
 
-def ik_params(**gains):
-    """Parameters of one batch of runs (``gains``: arrays with one value per run; the rest default)."""
-    return srmtp.ik_params(**gains)
+def default_ik() -> IKParams:
+    """The ``ik`` kind's default IK parameters (``srmtp.ik_params()``)."""
+    from bcijax import documents
+
+    return documents.defaults("ik").params.ik
+
+
+def base_gains(base: IKParams) -> dict[str, float]:
+    """The gains of :data:`GAIN_RANGES` in ``base``, as the parameter file writes them (the shortest
+    decimal of each float32: 0.05, not 0.0500000007)."""
+    return {name: float(str(np.asarray(getattr(base, name))[()])) for name in GAIN_RANGES}
+
+
+def ik_params(base: IKParams, **gains):
+    """Parameters of one batch of runs: ``base`` with ``gains`` (arrays with one value per run), validated."""
+    dtype = base.k_pos.dtype
+    return IK_SPEC.build({**base._asdict(), **gains}, dtype)
 
 
 def table_box(mj) -> tuple[np.ndarray, np.ndarray]:
@@ -100,8 +117,10 @@ def _random_rotations(rng, n):
     )
 
 
-def scenarios(n: int, seed: int, mj, check) -> dict[str, np.ndarray]:
-    """``n`` scenarios (NumPy arrays, leading axis n): start, target, gains, kind and horizon."""
+def scenarios(n: int, seed: int, mj, check, base: IKParams | None = None) -> dict[str, np.ndarray]:
+    """``n`` scenarios (NumPy arrays, leading axis n): start, target, gains, kind and horizon
+    (``base``: the IK parameters whose gains every fourth scenario keeps; default :func:`default_ik`)."""
+    defaults = base_gains(default_ik() if base is None else base)
     rng = np.random.default_rng(seed)
     index = np.arange(n)
     kind = index % len(KINDS)
@@ -111,7 +130,7 @@ def scenarios(n: int, seed: int, mj, check) -> dict[str, np.ndarray]:
         u = rng.uniform(size=n)
         value = np.exp(np.log(lo) + u * np.log(hi / lo)) if scale == "log" else lo + u * (hi - lo)
         value = np.where(rng.uniform(size=n) < ZERO_SHARE.get(name, 0.0), 0.0, value)
-        gains[name] = np.where(index % 4 == 0, DEFAULT_GAINS[name], value)
+        gains[name] = np.where(index % 4 == 0, defaults[name], value)
     band = gains["joint_activation_rad"]
 
     jnt = mj.jnt_range
@@ -243,13 +262,14 @@ def _at_rest(model, params, q0, p, R):
     return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
 
 
-def _closed_loop(model, sc, rows: np.ndarray, steps: int, chunk: int):
-    """Run the scenarios ``rows`` (padded to ``chunk``) for ``steps``: (q, qdot) (k, steps, nv), engaged
-    (k, n_set), invalid (k,), final position error (k,)."""
+def _closed_loop(model, base: IKParams, sc, rows: np.ndarray, steps: int, chunk: int):
+    """Run the scenarios ``rows`` (padded to ``chunk``) for ``steps`` with ``base``'s IK parameters and
+    the scenarios' gains: (q, qdot) (k, steps, nv), engaged (k, n_set), invalid (k,), final position
+    error (k,)."""
     k = len(rows)
     index = np.concatenate([rows, np.full(chunk - k, rows[-1])]) if k < chunk else rows
     f32 = lambda a: jnp.asarray(a[index], jnp.float32)  # noqa: E731
-    params = ik_params(**{name: sc[name][index] for name in GAIN_RANGES})
+    params = ik_params(base, **{name: sc[name][index] for name in GAIN_RANGES})
     q0, p, R = f32(sc["q0"]), f32(sc["p"]), f32(sc["R"])
     if model.solver == "cholesky":  # batch-last: the fast path's layout (obstacle arrays unbatched)
         q0, p, R = q0.T, p.T, jnp.moveaxis(R, 0, -1)
@@ -283,12 +303,16 @@ def _closed_loop(model, sc, rows: np.ndarray, steps: int, chunk: int):
     return np.concatenate(qs, axis=1), np.concatenate(qdots, axis=1), engaged, invalid, np.asarray(err)[:k]
 
 
-def runs(n: int, seed: int, processes: int | None = None, configs=CONFIGS) -> pd.DataFrame:
+def runs(
+    n: int, seed: int, processes: int | None = None, configs=CONFIGS, base: IKParams | None = None
+) -> pd.DataFrame:
     """One row per (scenario, solver, law): the scenario and the worst margins by the MuJoCo judge.
-    ``processes``: judge processes (default: one per core)."""
+    ``processes``: judge processes (default: one per core); ``base``: the IK parameters the scenarios'
+    gains go on (default :func:`default_ik`)."""
+    base = default_ik() if base is None else base
     mj = load_model("jaco2_table")
     check = arm_check.arm_check(mj)
-    sc = scenarios(n, seed, mj, check)
+    sc = scenarios(n, seed, mj, check, base)
     processes = arm_check.default_processes() if processes is None else processes
     pool = (
         ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn"))
@@ -306,7 +330,7 @@ def runs(n: int, seed: int, processes: int | None = None, configs=CONFIGS) -> pd
                 for start in range(0, len(chosen), chunk):
                     rows = chosen[start : start + chunk]
                     q, qdot, engaged, invalid, err = _closed_loop(
-                        model, sc, rows, LONG_STEPS if long else SHORT_STEPS, chunk
+                        model, base, sc, rows, LONG_STEPS if long else SHORT_STEPS, chunk
                     )
                     info = pd.DataFrame(
                         {
@@ -384,8 +408,8 @@ def summary_table(table: pd.DataFrame) -> pd.DataFrame:
     default_trials=32,
     kind="ik",
 )
-def run(trials: int, seed: int, out: Path) -> str:
-    table = runs(trials, seed)
+def run(trials: int, seed: int, out: Path, params: Document) -> str:
+    table = runs(trials, seed, base=params.params.ik)
     save_table(table, out, "ik_safety_runs")
     summary = summary_table(table)
     save_table(summary, out, "ik_safety_summary")

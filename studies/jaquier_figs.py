@@ -1,8 +1,10 @@
 """``jaquier-fig9`` and ``jaquier-fig10``: visited states and posterior histories (seed 001, Figs. 9-10).
 
 Both use target (4;5) and start (4;2) in the seed's 1-based (row; column) indexing
-(``bcijax.papers.jaquier``), one synthetic user per subject of Table 2 (default decoder calibration),
-the greedy strategy and the default inference parameters.
+(``bcijax.papers.jaquier``), one synthetic user per subject of Table 2, and the ``errp`` document's
+inference parameters, strategy (default greedy), grid size, action cap and labelling. The study sets
+each subject's decoder rates (tpr, tnr) on top of the document's user (whose calibration, assessment
+error and confidence it keeps).
 
 - Fig. 9: heat map of the states visited before convergence, over ``trials`` episodes per subject,
   normalised so that the most visited state is 1 (the seed shows one run per subject).
@@ -16,6 +18,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import matplotlib.pyplot as plt
@@ -23,52 +26,55 @@ import numpy as np
 import pandas as pd
 
 from bcijax.papers import jaquier
-from bcijax.policies import errp
 from bcijax.sim import errp as ee
-from bcijax.studies.jaquier_table2 import START_FIXED, N, cell
+from bcijax.studies.jaquier_table2 import START_FIXED, N, cell, episode_config, subject_user
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
-from bcijax.users import errp_user
+
+if TYPE_CHECKING:
+    from bcijax.documents import Document
 
 TARGET = jaquier.TARGET_FIGS
 
 
-@functools.lru_cache(maxsize=1)
-def _episodes():
-    """Logged episodes for target (4;5) from (4;2), vmapped over keys, with the user as an argument:
-    one compilation for every subject and both figures."""
-    config = ee.EpisodeConfig(n=N, max_actions=jaquier.MAX_ACTIONS, log=True)
+@functools.lru_cache(maxsize=4)
+def _episodes(config: ee.EpisodeConfig):
+    """Logged episodes for target (4;5) from (4;2), vmapped over keys, with the parameters and the user
+    as arguments: one compilation for every subject and both figures."""
+    n = config.n
 
     def run(params, user, keys):
         tabs = ee.tables(config, params)
 
         def one(k):
-            return ee.online_episode(config, params, user, tabs, cell(TARGET), cell(START_FIXED), k)
+            return ee.online_episode(config, params, user, tabs, cell(TARGET, n), cell(START_FIXED, n), k)
 
         return jax.vmap(one)(keys)
 
     return jax.jit(run)
 
 
-def _logged(subject: jaquier.Subject, seed: int, count: int):
-    params = errp.inference_params()
-    user = errp_user.errp_user_params(subject.online_tpr, subject.online_tnr)
-    return params, _episodes()(params, user, jax.random.split(jax.random.PRNGKey(seed), count))
+def _logged(doc: Document, subject: jaquier.Subject, seed: int, count: int):
+    params = doc.params.inference
+    user = subject_user(doc.params.user, subject.online_tpr, subject.online_tnr)
+    run = _episodes(episode_config(doc, log=True))
+    return params, run(params, user, jax.random.split(jax.random.PRNGKey(seed), count))
 
 
-def shown_run(result) -> tuple[int, str]:
+def shown_run(result, size: int = N) -> tuple[int, str]:
     """The episode Fig. 10 shows among a batch (``EpisodeResult`` with a leading axis) and what it did:
-    the first that converged on the target, else the first, described as it ended."""
+    the first that converged on the target, else the first, described as it ended (``size``: the
+    grid's)."""
     success = np.asarray(result.success)
     i = int(np.flatnonzero(success)[0]) if success.any() else 0
-    n = int(np.asarray(result.n_actions)[i])
+    k = int(np.asarray(result.n_actions)[i])
     if success[i]:
-        return i, f"converged on ({TARGET[0]};{TARGET[1]}) after {n} actions"
+        return i, f"converged on ({TARGET[0]};{TARGET[1]}) after {k} actions"
     tried = f"none of {success.size} runs reached ({TARGET[0]};{TARGET[1]}); shown: "
     if bool(np.asarray(result.converged)[i]):
         g = int(np.asarray(result.inferred)[i])
-        return i, tried + f"converged on the wrong goal ({g // N + 1};{g % N + 1}) after {n} actions"
-    return i, tried + f"did not converge within {n} actions"
+        return i, tried + f"converged on the wrong goal ({g // size + 1};{g % size + 1}) after {k} actions"
+    return i, tried + f"did not converge within {k} actions"
 
 
 @register(
@@ -77,18 +83,25 @@ def shown_run(result) -> tuple[int, str]:
     default_trials=jaquier.TRIALS,
     kind="errp",
 )
-def fig9(trials: int, seed: int, out: Path, subjects: Mapping[str, jaquier.Subject] | None = None) -> str:
+def fig9(
+    trials: int,
+    seed: int,
+    out: Path,
+    params: Document,
+    subjects: Mapping[str, jaquier.Subject] | None = None,
+) -> str:
     subjects = jaquier.SUBJECTS if subjects is None else subjects
+    n = params.config["n"]
     fig, axes = plt.subplots(1, len(subjects), figsize=(3 * len(subjects), 3.2), squeeze=False)
     rows = []
     for ax, (name, s) in zip(axes[0], subjects.items(), strict=True):
-        _, (result, log) = _logged(s, seed, trials)
+        _, (result, log) = _logged(params, s, seed, trials)
         states = np.asarray(log.states)[:, :-1]
         active = np.asarray(log.active)
-        visits = np.bincount(states[active], minlength=N * N).reshape(N, N).astype(float)
+        visits = np.bincount(states[active], minlength=n * n).reshape(n, n).astype(float)
         heat = visits / visits.max()
-        for r in range(N):
-            for c in range(N):
+        for r in range(n):
+            for c in range(n):
                 rows.append(
                     {
                         "subject": name,
@@ -99,8 +112,8 @@ def fig9(trials: int, seed: int, out: Path, subjects: Mapping[str, jaquier.Subje
                     }
                 )
         im = ax.imshow(heat, cmap="jet", vmin=0, vmax=1)
-        ax.set_xticks(range(N), range(1, N + 1))
-        ax.set_yticks(range(N), range(1, N + 1))
+        ax.set_xticks(range(n), range(1, n + 1))
+        ax.set_yticks(range(n), range(1, n + 1))
         ax.plot(TARGET[1] - 1, TARGET[0] - 1, "w*", ms=12)
         ax.plot(START_FIXED[1] - 1, START_FIXED[0] - 1, "wo", mfc="none", ms=10)
         ax.set_title(
@@ -116,30 +129,37 @@ def fig9(trials: int, seed: int, out: Path, subjects: Mapping[str, jaquier.Subje
 
 
 @register("jaquier-fig10", "posterior of every goal over one run per subject, seed 001 Fig. 10", kind="errp")
-def fig10(trials: int, seed: int, out: Path, subjects: Mapping[str, jaquier.Subject] | None = None) -> str:
+def fig10(
+    trials: int,
+    seed: int,
+    out: Path,
+    params: Document,
+    subjects: Mapping[str, jaquier.Subject] | None = None,
+) -> str:
     subjects = jaquier.SUBJECTS if subjects is None else subjects
+    size = params.config["n"]
     fig, axes = plt.subplots(
         1, len(subjects), figsize=(3.25 * len(subjects), 3.2), sharey=True, squeeze=False
     )
     rows, texts = [], []
     for ax, (name, s) in zip(axes[0], subjects.items(), strict=True):
-        params, (result, log) = _logged(s, seed, jaquier.SHOWN_RUN_CANDIDATES)
-        i, text = shown_run(result)
+        inference, (result, log) = _logged(params, s, seed, jaquier.SHOWN_RUN_CANDIDATES)
+        i, text = shown_run(result, size)
         n = int(result.n_actions[i])
         post = np.asarray(log.posterior[i])[: n + 1]
         texts.append(f"{name}: {text}")
-        for g in range(N * N):
-            if g != cell(TARGET):
+        for g in range(size * size):
+            if g != cell(TARGET, size):
                 ax.plot(post[:, g], color="tab:blue", lw=0.7)
-        ax.plot(post[:, cell(TARGET)], color="red", lw=2.5)
-        ax.axhline(float(params.conv_p), color="k", lw=1)
+        ax.plot(post[:, cell(TARGET, size)], color="red", lw=2.5)
+        ax.axhline(float(inference.conv_p), color="k", lw=1)
         ax.set(title=f"{name}: {n} actions", xlabel="action")
         for t in range(n + 1):
             rows.append(
                 {
                     "subject": name,
                     "step": t,
-                    **{f"goal_{g // N + 1}_{g % N + 1}": post[t, g] for g in range(N * N)},
+                    **{f"goal_{g // size + 1}_{g % size + 1}": post[t, g] for g in range(size * size)},
                 }
             )
     axes[0, 0].set_ylabel("probability of being the goal")

@@ -2,8 +2,8 @@
 
 Each subject of seed 001's Table 2 becomes a synthetic ErrP user with that subject's online accuracies
 on correct and erroneous actions (``bcijax.papers.jaquier.SUBJECTS``), run through the online protocol
-(Algorithm 2, greedy strategy, default inference parameters) on the 5x5 grid, under both decoder
-calibrations (``bcijax.users.errp_user.CALIBRATIONS``):
+(Algorithm 2; by default the greedy strategy and the default inference parameters) on the 5x5 grid,
+under both decoder calibrations (``bcijax.users.errp_user.CALIBRATIONS``):
 
 - fixed targets: (4;5) from (4;2), the pair of the seed's Figs. 9-10, and (2;2) from (4;2);
 - self-chosen targets: a uniformly random cell other than the start, from the central cell (3;3).
@@ -17,11 +17,18 @@ the random-walk baseline with the mean user. Reported per condition, next to the
   with their mean actions, and episodes that hit the action cap;
 - the restricted mean of the actions to convergence up to the cap (capped episodes count the cap)
   and the median (NaN where fewer than half converged).
+
+The ``errp`` document gives the inference parameters, the grid size, the action cap, the strategy of
+the subject and virtual-cursor rows (the random walk is always ``random``), the labelling and the
+user's other fields; the study sets each row's decoder rates (tpr, tnr) and the calibration on top of
+the document's user. The seed's cells need ``config.n >= 5``; the self-chosen targets start from the
+grid's central cell (:func:`centre`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +36,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from bcijax.errors import InvalidParameter
 from bcijax.papers import jaquier
 from bcijax.policies import errp
 from bcijax.sim import errp as ee
@@ -37,6 +45,9 @@ from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
 from bcijax.users import errp_user
 
+if TYPE_CHECKING:
+    from bcijax.documents import Document
+
 N = jaquier.GRID_N
 START_FIXED = jaquier.START_FIXED
 FIXED_TARGETS = jaquier.FIXED_TARGETS
@@ -44,15 +55,57 @@ CENTRE = jaquier.CENTRE
 RANDOM_WALK = "random walk (mean user)"
 
 
-def cell(rc) -> int:
-    """State index of the seed's 1-based (row; column)."""
-    return jaquier.cell_index(rc, N)
+def cell(rc, n: int = N) -> int:
+    """State index of the seed's 1-based (row; column) on the ``n`` x ``n`` grid."""
+    return jaquier.cell_index(rc, n)
 
 
-def episodes(strategy: str, user, goals, starts, seed: int, params=None) -> pd.DataFrame:
+def centre(n: int = N) -> tuple[int, int]:
+    """The 1-based (row; column) of the grid's central cell (the seed's (3;3) for ``n = 5``)."""
+    return (n // 2 + 1, n // 2 + 1)
+
+
+def episode_config(doc: Document, strategy: str | None = None, log: bool = False) -> ee.EpisodeConfig:
+    """The episode structure of an ``errp`` or ``wam-reach`` document (``strategy``: the study's own,
+    instead of ``config.strategy``). Raises :class:`~bcijax.errors.InvalidParameter` if the grid is too
+    small for the seed's cells."""
+    c = doc.config
+    if c["n"] < N:
+        raise InvalidParameter(
+            "config.n",
+            c["n"],
+            f"must be >= {N}: the seed's cells (4;5), (2;2), (4;2) are on its {N}x{N} grid",
+        )
+    return ee.EpisodeConfig(
+        n=c["n"],
+        max_actions=c["max_actions"],
+        strategy=c["strategy"] if strategy is None else strategy,
+        labelling=c["labelling"],
+        log=log,
+    )
+
+
+def subject_user(
+    base: errp_user.ErrPUserParams, tpr: float, tnr: float, calibration: str | None = None
+) -> errp_user.ErrPUserParams:
+    """The document's user ``base`` with the study's decoder rates (and ``calibration``, else the
+    document's), validated."""
+    if calibration is None:
+        calibration = "calibrated" if bool(base.calibrated) else "reported"
+    return errp_user.errp_user_params(
+        tpr,
+        tnr,
+        assessment_error=base.assessment_error,
+        confidence=base.confidence,
+        calibration=calibration,
+        dtype=base.tpr.dtype,
+    )
+
+
+def episodes(
+    config: ee.EpisodeConfig, params: errp.InferenceParams, user, goals, starts, seed: int
+) -> pd.DataFrame:
     """One row per episode (``EpisodeResult`` fields, goal, start) of ``run_online``."""
-    params = errp.inference_params() if params is None else params
-    config = ee.EpisodeConfig(n=N, strategy=strategy, max_actions=jaquier.MAX_ACTIONS)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(goals))
     r = ee.run_online(
         config, params, user, jnp.asarray(goals, jnp.int32), jnp.asarray(starts, jnp.int32), keys
@@ -62,10 +115,11 @@ def episodes(strategy: str, user, goals, starts, seed: int, params=None) -> pd.D
     return table
 
 
-def conditions():
-    """(name, seed row, strategy) for every condition of the study."""
-    rows = [(name, s, "greedy") for name, s in jaquier.SUBJECTS.items()]
-    rows.append(("virtual cursor", jaquier.VIRTUAL_CURSOR, "greedy"))
+def conditions(strategy: str = "greedy"):
+    """(name, seed row, strategy) for every condition of the study (``strategy``: the subjects' and the
+    virtual cursor's)."""
+    rows = [(name, s, strategy) for name, s in jaquier.SUBJECTS.items()]
+    rows.append(("virtual cursor", jaquier.VIRTUAL_CURSOR, strategy))
     rows.append((RANDOM_WALK, jaquier.MEAN, "random"))
     return rows
 
@@ -98,28 +152,31 @@ def summarise(table: pd.DataFrame, max_actions: int = jaquier.MAX_ACTIONS) -> di
     default_trials=1000,
     kind="errp",
 )
-def run(trials: int, seed: int, out: Path) -> str:
+def run(trials: int, seed: int, out: Path, params: Document) -> str:
+    base = episode_config(params)
+    n, inference = base.n, params.params.inference
     rng = np.random.default_rng(seed)
-    centre = cell(CENTRE)
-    random_goals = (centre + rng.integers(1, N * N, trials)) % (N * N)
+    middle = cell(centre(n), n)
+    random_goals = (middle + rng.integers(1, n * n, trials)) % (n * n)
     targets = {
-        f"fixed {t[0]};{t[1]}": (np.full(trials, cell(t)), np.full(trials, cell(START_FIXED)))
+        f"fixed {t[0]};{t[1]}": (np.full(trials, cell(t, n)), np.full(trials, cell(START_FIXED, n)))
         for t in FIXED_TARGETS
     }
-    targets["self-chosen"] = (random_goals, np.full(trials, centre))
+    targets["self-chosen"] = (random_goals, np.full(trials, middle))
     rows, per_episode = [], []
     for calibration in errp_user.CALIBRATIONS:
-        for name, s, strategy in conditions():
-            user = errp_user.errp_user_params(s.online_tpr, s.online_tnr, calibration=calibration)
+        for name, s, strategy in conditions(base.strategy):
+            user = subject_user(params.params.user, s.online_tpr, s.online_tnr, calibration)
+            config = episode_config(params, strategy)
             for kind, (goals, starts) in targets.items():
-                table = episodes(strategy, user, goals, starts, seed)
+                table = episodes(config, inference, user, goals, starts, seed)
                 table.insert(0, "calibration", calibration)
                 table.insert(1, "condition", name)
                 table.insert(2, "targets", kind)
                 per_episode.append(table)
                 seed_actions = (
                     (jaquier.RANDOM_WALK_ACTIONS, np.nan)
-                    if strategy == "random"
+                    if name == RANDOM_WALK
                     else (s.actions_mean, s.actions_std)
                 )
                 rows.append(
@@ -130,7 +187,7 @@ def run(trials: int, seed: int, out: Path) -> str:
                         "tpr": s.online_tpr,
                         "tnr": s.online_tnr,
                         "strategy": strategy,
-                        **summarise(table),
+                        **summarise(table, base.max_actions),
                         "seed_actions_mean": seed_actions[0],
                         "seed_actions_std": seed_actions[1],
                     }
@@ -144,7 +201,7 @@ def run(trials: int, seed: int, out: Path) -> str:
         rows = summary[summary.calibration == calibration]
         subjects = rows[rows.condition.isin(list(jaquier.SUBJECTS))]
         cursor = rows[rows.condition == "virtual cursor"]
-        walk = rows[rows.strategy == "random"]
+        walk = rows[rows.condition == RANDOM_WALK]
         parts.append(
             f"{calibration}: s1-s4 {subjects.actions_mean.mean():.0f} actions per reached target, "
             f"success {subjects.success.mean():.0%}; virtual cursor {cursor.actions_mean.mean():.0f}; "

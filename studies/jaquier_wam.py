@@ -1,6 +1,6 @@
 """``jaquier-wam``: one ErrP episode with the WAM in the loop (seed 001, sections 3.2-3.4, Algorithm 2).
 
-The inference runs on the grid abstraction (``bcijax.sim.errp``, synthetic user s3 with the default
+The inference runs on the grid abstraction (``bcijax.sim.errp``, synthetic user s3 with the document's
 decoder calibration, target (4;5) from start (4;2), the first of 16 episodes that converges on the true
 goal, else the first; ``bcijax.papers.jaquier``); the visited states
 then drive the arm (``bcijax.sim.wam_reach.arm_episode``): from the initial configuration pointing at
@@ -8,11 +8,16 @@ the centre the pointer goes to the start cell, performs every action in its 1.5 
 parabolic velocity profile (goal-reached: no motion), then goes back from the board and points at the
 inferred goal. Reported: the pointing error at every cell, the smallest joint-limit margin (Table 1),
 and the duration.
+
+The ``wam-reach`` document gives the inference parameters, the episode config (its grid size must be
+the board's, ``reach.cells_m``), the reaching task (timing, board cells, the WAM's IK) and the user,
+on which the study sets s3's decoder rates (tpr, tnr).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -20,26 +25,38 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from bcijax.errors import InvalidParameter
 from bcijax.ik import kinematics
 from bcijax.papers import jaquier
-from bcijax.policies import errp
 from bcijax.sim import errp as ee
 from bcijax.sim import wam_reach
-from bcijax.studies.jaquier_table2 import START_FIXED, N, cell
+from bcijax.studies.jaquier_table2 import START_FIXED, cell, episode_config, subject_user
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
-from bcijax.users import errp_user
+
+if TYPE_CHECKING:
+    from bcijax.documents import Document
 
 TARGET = jaquier.TARGET_FIGS
 SUBJECT = jaquier.WAM_SUBJECT
 
 
-def grid_episode(seed: int):
+def grid_episode(seed: int, doc: Document):
+    """The shown episode of s3 on the grid (``doc``: a ``wam-reach`` document): its result and log."""
     s = jaquier.SUBJECTS[SUBJECT]
-    user, params = errp_user.errp_user_params(s.online_tpr, s.online_tnr), errp.inference_params()
-    config = ee.EpisodeConfig(n=N, max_actions=jaquier.MAX_ACTIONS, log=True)
+    user = subject_user(doc.params.user, s.online_tpr, s.online_tnr)
+    params = doc.params.inference
+    config = episode_config(doc, log=True)
+    rows, cols = doc.params.reach.cells_m.shape[:2]
+    if (rows, cols) != (config.n, config.n):
+        raise InvalidParameter(
+            "config.n", config.n, f"must be the board's size, reach.cells_m is {rows}x{cols}"
+        )
+    n = config.n
     tabs = ee.tables(config, params)
-    run = jax.vmap(lambda k: ee.episode_fn(config)(params, user, tabs, cell(TARGET), cell(START_FIXED), k))
+    run = jax.vmap(
+        lambda k: ee.episode_fn(config)(params, user, tabs, cell(TARGET, n), cell(START_FIXED, n), k)
+    )
     result, log = run(jax.random.split(jax.random.PRNGKey(seed), jaquier.SHOWN_RUN_CANDIDATES))
     ok = np.flatnonzero(np.asarray(result.success))
     i = int(ok[0]) if ok.size else 0
@@ -51,16 +68,20 @@ def grid_episode(seed: int):
     "one ErrP episode with the WAM pointing at the grid (IK, parabolic profile)",
     kind="wam-reach",
 )
-def run(trials: int, seed: int, out: Path) -> str:
-    result, log = grid_episode(seed)
-    states_rc = np.stack(np.divmod(log.states, N), axis=-1).astype(np.int32)
+def run(trials: int, seed: int, out: Path, params: Document) -> str:
+    doc = params
+    result, log = grid_episode(seed, doc)
+    n = doc.config["n"]
+    states_rc = np.stack(np.divmod(log.states, n), axis=-1).astype(np.int32)
     n_steps = int(result.n_actions)
-    goal_rc = np.array(np.divmod(int(result.inferred), N), np.int32)
-    wam_reach.check_episode(states_rc, n_steps, goal_rc)
-    model, params = wam_reach.reach_model(), wam_reach.reach_params()
+    goal_rc = np.array(np.divmod(int(result.inferred), n), np.int32)
+    wam_reach.check_episode(states_rc, n_steps, goal_rc, n, n)
+    model, params = wam_reach.reach_model(), doc.params.reach
     steps = wam_reach.action_steps(params)
     q = jnp.asarray(wam_reach.start_configuration(params))
-    centre, first = (wam_reach.cell_target_m(params, jnp.asarray(rc)) for rc in ((2, 2), states_rc[0]))
+    centre, first = (
+        wam_reach.cell_target_m(params, jnp.asarray(rc)) for rc in ((n // 2, n // 2), states_rc[0])
+    )
     q, _ = jax.jit(lambda q: wam_reach.move(model, params, q, centre, first, steps))(q)  # go to the start
     episode = jax.jit(lambda q, s, n, g: wam_reach.arm_episode(model, params, q, s, n, g, steps))
     q_end, arm = episode(q, jnp.asarray(states_rc[: n_steps + 1]), n_steps, jnp.asarray(goal_rc))

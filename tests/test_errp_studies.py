@@ -4,6 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from bcijax import documents
 from bcijax.papers import jaquier
 from bcijax.studies import jaquier_figs, jaquier_table2
 
@@ -33,7 +34,8 @@ def test_fig10_says_what_a_fallback_run_did(tmp_path):
     shown "converged on (4;5)"; a perfect decoder's run does converge there."""
     chance = jaquier.Subject(0.51, 0.50, np.nan, np.nan, 0, 0, 0, 0)
     perfect = jaquier.Subject(1.0, 1.0, np.nan, np.nan, 0, 0, 0, 0)
-    summary = jaquier_figs.fig10(1, 0, tmp_path, subjects={"chance": chance, "perfect": perfect})
+    doc = documents.defaults("errp")
+    summary = jaquier_figs.fig10(1, 0, tmp_path, doc, subjects={"chance": chance, "perfect": perfect})
     chance_text, perfect_text = summary.split(" | ")
     assert chance_text.startswith("chance: none of 16 runs reached (4;5)")
     assert f"did not converge within {jaquier.MAX_ACTIONS} actions" in chance_text

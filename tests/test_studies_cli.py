@@ -10,7 +10,14 @@ from bcijax import cli, studies
 from bcijax.metrics import CommandMetrics
 
 EXPECTED = {
-    "gillini-fig1": ["fig1_forces.png", "fig1_forces.pdf", "fig1_forces.csv", "fig1_fixed_points.csv"],
+    "gillini-fig1": [
+        "fig1_forces.png",
+        "fig1_forces.pdf",
+        "fig1_forces.csv",
+        "fig1_fixed_points.csv",
+        "fig1_document_forces.csv",
+        "fig1_document_fixed_points.csv",
+    ],
     "gillini-fig3": ["fig3_cascade_filters.png", "fig3_cascade_filters.pdf", "fig3_cascade_filters.csv"],
     "gillini-fig4": ["fig4_commands.png", "fig4_commands.pdf", "fig4_commands.csv"],
     "gillini-filter-stats": [
@@ -23,6 +30,12 @@ EXPECTED = {
 }
 
 
+def _run(name, trials, seed, out):
+    """Study ``name``'s run with its default parameter document."""
+    study = studies.get(name)
+    return study.run(trials, seed, out, study.defaults())
+
+
 def test_registry_holds_the_issue_studies():
     assert set(EXPECTED) <= set(studies.STUDIES)
     assert studies.get("gillini-filter-stats").default_trials >= 1000
@@ -32,7 +45,7 @@ def test_registry_holds_the_issue_studies():
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_study_writes_its_outputs(name, tmp_path):
-    summary = studies.get(name).run(16, 0, tmp_path)
+    summary = _run(name, 16, 0, tmp_path)
     assert isinstance(summary, str) and summary
     for file in EXPECTED[name]:
         assert (tmp_path / file).stat().st_size > 0, file
@@ -64,13 +77,13 @@ def test_fig1_fixed_points(omega, psi):
 
 
 def test_fig1_writes_the_default_fixed_points(tmp_path):
-    studies.get("gillini-fig1").run(1, 0, tmp_path)
+    _run("gillini-fig1", 1, 0, tmp_path)
     points = pd.read_csv(tmp_path / "fig1_fixed_points.csv")
     np.testing.assert_allclose(points["y"], [0.0, 0.2, 0.5, 0.8, 1.0], atol=1e-5)
 
 
 def test_filter_stats_tables_and_behaviour(tmp_path):
-    studies.get("gillini-filter-stats").run(24, 1, tmp_path)
+    _run("gillini-filter-stats", 24, 1, tmp_path)
     summary = pd.read_csv(tmp_path / "filter_stats_summary.csv")
     assert len(summary) == 4 * len(CommandMetrics._fields)
     per_trial = pd.read_csv(tmp_path / "filter_stats_per_trial.csv")
@@ -151,7 +164,7 @@ def test_ik_safety_scenarios_are_hard_and_judged():
 
 def test_table1_reports_ours_next_to_the_seed(tmp_path):
     """8 trials per condition: the batch shape the closed-loop tests compile for (one compilation)."""
-    studies.get("gillini-table1").run(8, 0, tmp_path)
+    _run("gillini-table1", 8, 0, tmp_path)
     for file in ("table1.png", "table1.pdf", "table1_trials.csv", "table1_accuracy_sweep.csv"):
         assert (tmp_path / file).stat().st_size > 0, file
     summary = pd.read_csv(tmp_path / "table1_summary.csv").set_index(["source", "filter"])
@@ -194,7 +207,7 @@ def test_table1_reports_ours_next_to_the_seed(tmp_path):
 
 
 def test_fig7_draws_a_completed_run_and_writes_its_log(tmp_path):
-    summary = studies.get("gillini-fig7").run(1, 0, tmp_path)
+    summary = _run("gillini-fig7", 1, 0, tmp_path)
     assert "completed in" in summary
     assert (tmp_path / "fig7_path.png").stat().st_size > 0
     log = pd.read_csv(tmp_path / "fig7_log.csv")
@@ -207,7 +220,7 @@ def test_fig7_draws_a_completed_run_and_writes_its_log(tmp_path):
     "name", ["jaquier-table2", "jaquier-fig9", "jaquier-fig10", "jaquier-sweep", "jaquier-wam"]
 )
 def test_errp_studies_write_tables_and_figures(name, tmp_path):
-    summary = studies.get(name).run(64, 0, tmp_path)
+    summary = _run(name, 64, 0, tmp_path)
     assert summary
     assert any(p.suffix == ".png" for p in tmp_path.iterdir()) and any(
         p.suffix == ".csv" for p in tmp_path.iterdir()
