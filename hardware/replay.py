@@ -5,7 +5,12 @@ it per sample, holding the state between calls (no retrace, fixed shapes and dty
 validated as a whole before replay (:func:`load_probabilities`); a live sample that is not a
 probability vector gives no command and ``invalid = True``, as inside every filter.
 
-    bcijax replay recording.csv [--filter cascade|argmax|smoothing] [--realtime] [--out f.csv]
+    bcijax replay recording.csv [--filter cascade|argmax|smoothing] [--params FILE] [--realtime]
+                                [--out f.csv]
+
+``--params`` takes the filter's parameters from a parameter file (:mod:`bcijax.documents`): a
+``filters`` file (cascade, argmax or smoothing) or a ``pick-place`` file (cascade or argmax), e.g. the
+``best.toml`` a tuning run exported; default: the library's defaults.
 
 The CSV holds one row per classifier output with columns ``p_left, p_right, p_forward, p_backward``
 (the :data:`bcijax.commands.CLASSES_4` order).
@@ -128,17 +133,32 @@ def replay(
     return pd.DataFrame(rows)
 
 
+def filter_params(path: Path, name: str) -> Any:
+    """The ``name`` filter's parameters from a ``filters`` or ``pick-place`` parameter file, validated
+    (:class:`~bcijax.paramfile.ParamFileError` for a bad file or one without that filter)."""
+    from bcijax import documents, paramfile
+
+    doc = documents.load(path)
+    if doc.kind not in ("filters", "pick-place") or not hasattr(doc.params, name):
+        raise paramfile.ParamFileError(
+            str(path), "kind", doc.kind, f"has no {name!r} filter (replay takes filters or pick-place files)"
+        )
+    return getattr(doc.params, name)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bcijax replay", description=__doc__.split("\n")[0])
     parser.add_argument("recording", type=Path)
     parser.add_argument("--filter", choices=sorted(FILTERS), default="cascade")
     parser.add_argument("--realtime", action="store_true", help=f"pace at {CLASSIFIER_RATE_HZ:g} Hz")
     parser.add_argument("--out", type=Path, default=None, help="write the commands as CSV here")
+    parser.add_argument("--params", type=Path, default=None, help="a filters or pick-place parameter file")
     args = parser.parse_args(argv)
     filt, make_params = FILTERS[args.filter]
+    params = make_params() if args.params is None else filter_params(args.params, args.filter)
     table = replay(
         load_probabilities(args.recording),
-        FilterLoop(filt, make_params()),
+        FilterLoop(filt, params),
         CLASSIFIER_RATE_HZ if args.realtime else None,
     )
     if args.out:

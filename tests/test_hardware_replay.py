@@ -5,6 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from bcijax.commands import Command
 from bcijax.errors import InvalidParameter, InvalidProbability
 from bcijax.filters import cascade_filter, cascade_params, run
 from bcijax.hardware.replay import COLUMNS, FilterLoop, load_probabilities, main, replay
@@ -104,3 +105,30 @@ def test_wrong_sample_length_refused_without_retrace(tmp_path):
     pd.DataFrame(rows, columns=[*COLUMNS, "p_rest"]).to_csv(five, index=False)
     with pytest.raises(InvalidProbability, match="exactly the probability columns"):
         load_probabilities(five)
+
+
+def test_replay_loads_a_parameter_file(tmp_path, capsys):
+    """A tuned filters file (lower thresholds) drives the replay: its commands are the cascade's with
+    the file's parameters, and differ from the defaults'; a file without the filter is refused."""
+    from bcijax import documents, paramfile
+
+    mapping = documents.to_mapping(documents.defaults("filters"))
+    for name in ("direction", "sense"):
+        documents.replace_leaf(mapping, f"cascade.{name}.command_threshold", 0.1)
+    doc = documents.from_mapping(mapping)
+    path = documents.save(doc, tmp_path / "tuned.toml")
+    rng = np.random.default_rng(4)
+    probs = rng.dirichlet(np.ones(4), 200)
+    csv = tmp_path / "rec.csv"
+    pd.DataFrame(probs, columns=COLUMNS).to_csv(csv, index=False)
+    out = tmp_path / "commands.csv"
+    assert main([str(csv), "--params", str(path), "--out", str(out)]) == 0
+    got = pd.read_csv(out)["command"].to_numpy()
+    _, expected = run(cascade_filter, doc.params.cascade, jnp.asarray(probs, jnp.float32))
+    names = ["NONE" if c < 0 else Command(int(c)).name for c in np.asarray(expected.command)]
+    np.testing.assert_array_equal(got, names)
+    assert main([str(csv), "--out", str(tmp_path / "default.csv")]) == 0
+    assert not np.array_equal(got, pd.read_csv(tmp_path / "default.csv")["command"].to_numpy())
+    errp = documents.save(documents.defaults("errp"), tmp_path / "errp.toml")
+    with pytest.raises(paramfile.ParamFileError, match="has no 'cascade' filter"):
+        main([str(csv), "--params", str(errp)])

@@ -232,3 +232,27 @@ def test_dask_equals_local(tmp_path, base_file):
     assert workers == 2
     pd.testing.assert_frame_equal(local.trials, remote.trials, check_exact=True)
     pd.testing.assert_frame_equal(local.points, remote.points, check_exact=True)
+
+
+def test_cli_joins_a_running_scheduler(tmp_path, base_file, capsys):
+    """``bcijax sweep --scheduler ADDRESS`` runs on a cluster started elsewhere, with the same tables."""
+    from dask.distributed import LocalCluster
+
+    from bcijax.cli import main
+
+    spec_path = _spec(tmp_path, base_file, GRID)
+    local = runner.run_sweep(specs.load(spec_path), tmp_path / "local", progress=False, figure=False)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        code = main(
+            [
+                "sweep",
+                str(spec_path),
+                "--out",
+                str(tmp_path / "joined"),
+                "--scheduler",
+                cluster.scheduler_address,
+            ]
+        )
+    assert code == 0, capsys.readouterr()
+    joined = pd.read_parquet(tmp_path / "joined" / "trials.parquet")
+    pd.testing.assert_frame_equal(local.trials, joined, check_exact=True)
