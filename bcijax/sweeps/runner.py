@@ -70,10 +70,15 @@ def _compiled(objective: str, base_json: str) -> Callable:
     return jax.jit(jax.vmap(trial))
 
 
+@jax.jit
+def _fold(seed: jax.Array, trial: jax.Array) -> jax.Array:
+    root = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda t: jax.random.fold_in(root, t))(trial)
+
+
 def item_keys(seed: int, trial: np.ndarray) -> jax.Array:
     """(C, 2) uint32: the key of each item's trial, ``fold_in(PRNGKey(seed), t)``."""
-    root = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda t: jax.random.fold_in(root, t))(jnp.asarray(trial, jnp.uint32))
+    return _fold(jnp.asarray(seed, jnp.uint32), jnp.asarray(trial, jnp.uint32))
 
 
 def compute_chunk(task: ChunkTask, device: jax.Device | None = None) -> dict[str, np.ndarray]:
