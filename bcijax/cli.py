@@ -28,6 +28,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from bcijax.errors import BcijaxError
+from bcijax.paramfile import NO_VALUE, ParamFileError
 
 
 def _positive_int(text: str) -> int:
@@ -176,6 +177,8 @@ def _sweep(args) -> None:
     from bcijax import sweeps
 
     spec = sweeps.load(args.spec)
+    if spec.tune:
+        raise ParamFileError(str(args.spec), "tune", "[tune]", "a tuning spec: run bcijax tune SPEC")
     out = args.out or Path("out") / "sweep" / args.spec.stem
     executor = _executor(args)
     try:
@@ -198,6 +201,8 @@ def _tune(args) -> None:
     from bcijax.tuning.run import run_tune
 
     spec = sweeps.load(args.spec)
+    if not spec.tune:
+        raise ParamFileError(str(args.spec), "tune", NO_VALUE, "missing: a tuning spec needs a [tune] table")
     out = args.out or Path("out") / "tune" / args.spec.stem
     executor = _executor(args)
     try:

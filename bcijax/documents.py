@@ -314,7 +314,8 @@ def _cached_defaults(kind: str, dtype_name: str) -> Document:
 def defaults(kind: str, dtype: str = "float32") -> Document:
     """The default document of ``kind`` (cached: documents are immutable pytrees)."""
     get_kind(kind)
-    return _cached_defaults(kind, dtype)
+    doc = _cached_defaults(kind, dtype)
+    return doc._replace(config=dict(doc.config))  # the pytree is immutable, the config dict is not
 
 
 def get_kind(name: str) -> Kind:
@@ -366,7 +367,7 @@ def from_mapping(mapping: Mapping[str, object], file: str = "<mapping>", kind: s
     at the first mistake). ``kind``: the kind the caller needs (a file of another kind is refused)."""
     err = paramfile.ParamFileError
     if "kind" not in mapping:
-        raise err(file, "kind", paramfile._NO_VALUE, f"missing: name the document kind ({', '.join(KINDS)})")
+        raise err(file, "kind", paramfile.NO_VALUE, f"missing: name the document kind ({', '.join(KINDS)})")
     name = mapping["kind"]
     if name not in KINDS:
         raise err(file, "kind", name, f"unknown kind; valid kinds: {', '.join(KINDS)}")
@@ -382,12 +383,10 @@ def from_mapping(mapping: Mapping[str, object], file: str = "<mapping>", kind: s
     for key in config:
         if key not in spec.config:
             exc = UnknownKey("config", key, tuple(spec.config))
-            raise err(file, f"config.{key}", paramfile._NO_VALUE, paramfile.unknown_key_rule(exc))
+            raise err(file, f"config.{key}", paramfile.NO_VALUE, paramfile.unknown_key_rule(exc))
     for key, rule in spec.config.items():
         if key not in config:
-            raise err(
-                file, f"config.{key}", paramfile._NO_VALUE, f"missing required key of a {name!r} config"
-            )
+            raise err(file, f"config.{key}", paramfile.NO_VALUE, f"missing required key of a {name!r} config")
         broken = rule.check(config[key])
         if broken:
             raise err(file, f"config.{key}", config[key], broken)

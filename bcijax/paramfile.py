@@ -48,12 +48,13 @@ class ParamFileError(BcijaxError):
 
     def __init__(self, file: str, path: str, value: object, rule: str):
         self.file, self.path, self.value, self.rule = file, path, value, rule
-        shown = "" if value is _NO_VALUE else f" = {value!r}"
+        shown = "" if value is NO_VALUE else f" = {value!r}"
         where = f"key {path!r}{shown}" if path else "the file"
         super().__init__(f"{file}: {where}: {rule}")
 
 
-_NO_VALUE = object()
+#: A ParamFileError without a value (an unknown or missing key, a syntax error)
+NO_VALUE = object()
 
 
 def _join(path: str, key: str) -> str:
@@ -104,20 +105,20 @@ def tree_from_mapping(
     try:
         spec.check_keys(mapping, path)
     except UnknownKey as exc:
-        raise ParamFileError(file, _join(path, exc.key), _NO_VALUE, unknown_key_rule(exc)) from None
+        raise ParamFileError(file, _join(path, exc.key), NO_VALUE, unknown_key_rule(exc)) from None
     values: dict[str, object] = {}
     for name in spec.names:
         kind = spec.fields[name]
         where = _join(path, name)
         if name not in mapping:
             what = "section" if isinstance(kind, Nested) else "key"
-            raise ParamFileError(file, where, _NO_VALUE, f"missing required {what} of {cls.__name__}")
+            raise ParamFileError(file, where, NO_VALUE, f"missing required {what} of {cls.__name__}")
         value = mapping[name]
         if isinstance(kind, Nested):
             values[name] = tree_from_mapping(spec_of, kind.cls, value, dtype, file, where)
         else:
             if isinstance(value, Mapping):
-                raise ParamFileError(file, where, _NO_VALUE, "must be a value, not a table")
+                raise ParamFileError(file, where, NO_VALUE, "must be a value, not a table")
             _check_type(file, where, kind, value)
             values[name] = _as_leaf_value(kind, value)
     try:
@@ -162,7 +163,7 @@ def read_toml(path: str | Path) -> dict[str, object]:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ParamFileError(str(path), "", _NO_VALUE, f"cannot be read ({exc.strerror})") from None
+        raise ParamFileError(str(path), "", NO_VALUE, f"cannot be read ({exc.strerror})") from None
     return parse_toml(text, str(path))
 
 
@@ -171,7 +172,7 @@ def parse_toml(text: str, file: str = "<string>") -> dict[str, object]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ParamFileError(file, "", _NO_VALUE, f"is not valid TOML: {exc}") from None
+        raise ParamFileError(file, "", NO_VALUE, f"is not valid TOML: {exc}") from None
 
 
 def _compact(tokens: list[str]) -> str:

@@ -98,7 +98,7 @@ def _vary(file: str, path: str, raw: object, design: str, leaves: list[str]) -> 
     if path not in leaves:
         near = difflib.get_close_matches(path, leaves, n=1)
         hint = f"; did you mean {near[0]!r}?" if near else ""
-        raise _err(file, where, paramfile._NO_VALUE, f"is not a real leaf of the base document{hint}")
+        raise _err(file, where, paramfile.NO_VALUE, f"is not a real leaf of the base document{hint}")
     if not isinstance(raw, Mapping):
         raise _err(file, where, raw, "must be a table: {values = [...]} or {lo = ..., hi = ..., num = ...}")
     allowed = {"grid": {"values", "lo", "hi", "num", "log"}, "list": {"values"}}.get(
@@ -120,7 +120,7 @@ def _vary(file: str, path: str, raw: object, design: str, leaves: list[str]) -> 
         return Vary(path, vals, None, None, None, log)
     for key in ("lo", "hi"):
         if key not in raw:
-            raise _err(file, f"{where}.{key}", paramfile._NO_VALUE, "missing (or give values = [...])")
+            raise _err(file, f"{where}.{key}", paramfile.NO_VALUE, "missing (or give values = [...])")
     lo, hi = _number(file, f"{where}.lo", raw["lo"]), _number(file, f"{where}.hi", raw["hi"])
     if not lo < hi:
         raise _err(file, where, {"lo": lo, "hi": hi}, "lo must be below hi")
@@ -146,10 +146,10 @@ def parse(
         if key not in _TOP:
             near = difflib.get_close_matches(key, _TOP, n=1)
             hint = f"; did you mean {near[0]!r}?" if near else ""
-            raise _err(file, key, paramfile._NO_VALUE, f"unknown key{hint} (valid keys: {', '.join(_TOP)})")
+            raise _err(file, key, paramfile.NO_VALUE, f"unknown key{hint} (valid keys: {', '.join(_TOP)})")
     if "objective" not in raw:
         raise _err(
-            file, "objective", paramfile._NO_VALUE, f"missing: one of {', '.join(objectives.OBJECTIVES)}"
+            file, "objective", paramfile.NO_VALUE, f"missing: one of {', '.join(objectives.OBJECTIVES)}"
         )
     objective = objectives.get(raw["objective"], file)
     if base is not None:
@@ -168,7 +168,7 @@ def parse(
         base = documents.defaults(objective.kind)
     trials = _count(file, raw, "trials", 1)
     if trials is None:
-        raise _err(file, "trials", paramfile._NO_VALUE, "missing: the trials per point (an integer >= 1)")
+        raise _err(file, "trials", paramfile.NO_VALUE, "missing: the trials per point (an integer >= 1)")
     seed = _count(file, raw, "seed", 0, default=0)
     chunk = _count(file, raw, "chunk", 1)
     design_raw = raw.get("design", {"kind": "bounds" if "tune" in raw else "grid"})
@@ -182,7 +182,7 @@ def parse(
         raise _err(file, "design.kind", design, f"must be one of {list(DESIGNS)}")
     n_points = _count(file, design_raw, "points", 1)
     if design in ("random", "sobol") and n_points is None:
-        raise _err(file, "design.points", paramfile._NO_VALUE, f"a {design} design needs points (>= 1)")
+        raise _err(file, "design.points", paramfile.NO_VALUE, f"a {design} design needs points (>= 1)")
     if design == "bounds" and "tune" not in raw:
         raise _err(file, "design.kind", design, "bounds (lo and hi only) is the design of a tuning spec")
     if design in ("grid", "list", "bounds") and n_points is not None:

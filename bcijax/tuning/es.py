@@ -202,6 +202,8 @@ def evaluate(
             docs.extend(specs.point_documents(spec, row[None]))
         except paramfile.ParamFileError:
             ok[i] = False
+    if not ok.any():  # no point to run: every candidate breaks a parameter rule
+        return {}, pd.DataFrame(), ok
     sub = spec._replace(trials=trials, seed=seed, design="list", vary=spec.vary)
     good = pts[ok]
     p = runner.plan_points(sub, good, docs)
@@ -222,8 +224,9 @@ class TuneResult(NamedTuple):
     summary: str
 
 
-def tune_cmaes(spec: specs.Spec, out: Path, executor=None) -> TuneResult:
-    """Run CMA-ES on ``spec`` (see the module docstring); writes history, holdout, best.toml, figure."""
+def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True) -> TuneResult:
+    """Run CMA-ES on ``spec`` (see the module docstring); writes history, holdout, best.toml, figure;
+    prints one line per generation (``progress``)."""
     from evosax.algorithms import CMA_ES
 
     out = Path(out)
@@ -243,6 +246,7 @@ def tune_cmaes(spec: specs.Spec, out: Path, executor=None) -> TuneResult:
         means, _, ok = evaluate(
             spec, pts, spec.trials, spec.seed + g, out / "evals" / f"gen{g:03d}", executor
         )
+        means = means or {m: np.full(len(pts), np.nan) for m in metrics}
         fit = s.goal.fitness(means)
         worst = np.nanmax(np.where(ok, fit, -np.inf)) if ok.any() else 0.0
         fit = np.where(ok & np.isfinite(fit), fit, worst + 1.0)
@@ -271,6 +275,13 @@ def tune_cmaes(spec: specs.Spec, out: Path, executor=None) -> TuneResult:
         row = {"generation": g, "kind": "incumbent", "candidate": -1, "valid": True, "fitness": incumbent_fit}
         row.update({v.path: incumbent[j] for j, v in enumerate(spec.vary)})
         rows.append(row)
+        if progress:
+            values = ", ".join(f"{v.path} = {incumbent[k]:.4g}" for k, v in enumerate(spec.vary))
+            print(
+                f"[tune] generation {g + 1}/{s.generations}: best candidate {fit[best]:.4g}, incumbent "
+                f"{incumbent_fit:.4g} on {s.reeval_trials} fresh trials ({values})",
+                flush=True,
+            )
     history = pd.DataFrame(rows)
     return _finish(spec, s, out, executor, start, incumbent, history, metrics)
 
