@@ -256,3 +256,34 @@ def test_cli_joins_a_running_scheduler(tmp_path, base_file, capsys):
     assert code == 0, capsys.readouterr()
     joined = pd.read_parquet(tmp_path / "joined" / "trials.parquet")
     pd.testing.assert_frame_equal(local.trials, joined, check_exact=True)
+
+
+def test_dask_worker_killed_mid_sweep(tmp_path, base_file):
+    """SIGKILL one of two workers after the first chunk arrives: its tasks are rescheduled (the nanny
+    restarts the worker) and the tables still equal the local executor's."""
+    from bcijax.sweeps.dask_executor import DaskExecutor
+
+    spec = specs.load(_spec(tmp_path, base_file, GRID.replace("chunk = 8", "chunk = 2")))
+    local = runner.run_sweep(spec, tmp_path / "local", progress=False, figure=False)
+    executor = DaskExecutor(workers=2)
+    pids = executor.client.run(os.getpid)
+    victim = sorted(pids.values())[0]
+    killed = []
+
+    class Killing:
+        def run(self, p, pending, commit):
+            def commit_then_kill(c, rows):
+                commit(c, rows)
+                if not killed:
+                    os.kill(victim, signal.SIGKILL)
+                    killed.append(c)
+
+            executor.run(p, pending, commit_then_kill)
+
+    try:
+        remote = runner.run_sweep(spec, tmp_path / "dask", Killing(), progress=False, figure=False)
+        after = executor.client.run(os.getpid)
+    finally:
+        executor.close()
+    assert killed and victim not in after.values()  # the worker died and another process took its place
+    pd.testing.assert_frame_equal(local.trials, remote.trials, check_exact=True)
