@@ -23,7 +23,7 @@ def sweep_figure(points: pd.DataFrame, varied: list[str], path: Path, title: str
     metrics = _metrics(points, varied)
     n = max(1, len(metrics))
     if len(varied) <= 1:
-        fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.8), squeeze=False)
+        fig, axes = plt.subplots(1, n, figsize=(3.4 * n, 3.0), squeeze=False, layout="constrained")
         for ax, m in zip(axes[0], metrics, strict=False):
             x = points[varied[0]].to_numpy() if varied else np.zeros(len(points))
             order = np.argsort(x)
@@ -31,9 +31,9 @@ def sweep_figure(points: pd.DataFrame, varied: list[str], path: Path, title: str
             ax.fill_between(
                 x[order], points[f"{m}.lo"].to_numpy()[order], points[f"{m}.hi"].to_numpy()[order], alpha=0.3
             )
-            ax.set(xlabel=varied[0] if varied else "", ylabel=m)
+            ax.set(xlabel=varied[0] if varied else "", title=m)
     elif len(varied) == 2:
-        fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.0), squeeze=False)
+        fig, axes = plt.subplots(1, n, figsize=(4.0 * n, 3.4), squeeze=False, layout="constrained")
         for ax, m in zip(axes[0], metrics, strict=False):
             table = points.pivot_table(index=varied[1], columns=varied[0], values=m)
             if table.size == len(points):  # a grid: a heat map
@@ -42,18 +42,22 @@ def sweep_figure(points: pd.DataFrame, varied: list[str], path: Path, title: str
                 ax.set_yticks(range(table.shape[0]), [f"{v:.3g}" for v in table.index])
             else:  # scattered points (random, Sobol): coloured markers
                 im = ax.scatter(points[varied[0]], points[varied[1]], c=points[m], cmap="viridis", s=18)
-            fig.colorbar(im, ax=ax, label=m)
-            ax.set(xlabel=varied[0], ylabel=varied[1])
+            fig.colorbar(im, ax=ax)
+            ax.set(xlabel=varied[0], ylabel=varied[1] if ax is axes[0][0] else "", title=m)
     else:
         m = metrics[0] if metrics else None
         pairs = list(itertools.combinations(varied, 2))
-        fig, axes = plt.subplots(1, len(pairs), figsize=(3.2 * len(pairs), 3.0), squeeze=False)
+        fig, axes = plt.subplots(
+            1, len(pairs), figsize=(3.4 * len(pairs), 3.2), squeeze=False, layout="constrained"
+        )
         for ax, (a, b) in zip(axes[0], pairs, strict=True):
             im = ax.scatter(points[a], points[b], c=points[m] if m else None, cmap="viridis", s=18)
             ax.set(xlabel=a, ylabel=b)
         if m:
             fig.colorbar(im, ax=axes[0].tolist(), label=m)
-    fig.suptitle(f"sweep: {title} (mean; bands and CIs 95%)", fontsize=9)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.suptitle(
+        f"sweep: {title}, mean per point" + (" (bands: 95% CI)" if len(varied) <= 1 else ""), fontsize=9
+    )
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

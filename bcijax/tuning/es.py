@@ -13,7 +13,7 @@ A tuning spec is a sweep spec (:mod:`bcijax.sweeps.spec`) whose ``[vary]`` entri
     penalty = 1000.0
     generations = 6
     population = 8
-    reeval_trials = 64           # fresh-seed re-evaluation of each generation's best
+    reeval_trials = 64           # fresh-seed re-evaluation of each generation's best (default: trials)
     holdout_trials = 200         # the final start-vs-best comparison, on seeds never used before
 
 The fitness of a point is ``s * mean(objective) + then_weight * mean(then) + penalty * sum(max(0,
@@ -154,7 +154,7 @@ def settings(spec: specs.Spec, metrics: list[str]) -> Settings:
         goal,
         count("generations", 6),
         count("population", 8, 2),
-        count("reeval_trials", 64),
+        count("reeval_trials", spec.trials),
         count("holdout_trials", 200),
     )
 
