@@ -163,6 +163,10 @@ def _cores() -> int:
 
 
 def _executor(args):
+    if args.workers is not None and args.executor != "dask":
+        raise BcijaxError(f"--workers {args.workers} sizes a local Dask cluster: add --executor dask")
+    if args.workers is not None and args.scheduler:
+        raise BcijaxError("--workers sizes a local Dask cluster; a --scheduler's cluster has its own workers")
     if args.executor == "dask" or args.scheduler:
         from bcijax.sweeps.dask_executor import DaskExecutor
 
@@ -210,7 +214,8 @@ def _tune(args) -> None:
     finally:
         if executor is not None:
             executor.close()
-    print(f"[tune] {result.summary}")
+    resumed = f" ({result.resumed_chunks} evaluation chunks resumed)" if result.resumed_chunks else ""
+    print(f"[tune] {result.summary}{resumed}")
 
 
 def main(argv: list[str] | None = None) -> int:

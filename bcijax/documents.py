@@ -369,7 +369,7 @@ def from_mapping(mapping: Mapping[str, object], file: str = "<mapping>", kind: s
     if "kind" not in mapping:
         raise err(file, "kind", paramfile.NO_VALUE, f"missing: name the document kind ({', '.join(KINDS)})")
     name = mapping["kind"]
-    if name not in KINDS:
+    if not isinstance(name, str) or name not in KINDS:
         raise err(file, "kind", name, f"unknown kind; valid kinds: {', '.join(KINDS)}")
     if kind is not None and name != kind:
         raise err(file, "kind", name, f"this command needs a {kind!r} file")
@@ -411,19 +411,32 @@ def load(path: str | Path, kind: str | None = None) -> Document:
     return from_mapping(paramfile.read_toml(path), str(path), kind)
 
 
-def replace_leaf(doc_mapping: dict[str, object], path: str, value: object) -> None:
-    """Set the leaf at dotted ``path`` of a :func:`to_mapping` result in place (KeyError if absent)."""
+def _table_of(doc_mapping: Mapping[str, object], path: str) -> tuple[Any, str]:
+    """The table holding the leaf at dotted ``path`` and the leaf's key (KeyError if absent)."""
     *heads, last = path.split(".")
     table: Any = doc_mapping
     for head in heads:
         table = table[head]
     if last not in table or isinstance(table[last], Mapping):
         raise KeyError(path)
-    table[last] = value
+    return table, last
+
+
+def get_leaf(doc_mapping: Mapping[str, object], path: str) -> object:
+    """The leaf at dotted ``path`` of a :func:`to_mapping` result (KeyError if absent)."""
+    table, key = _table_of(doc_mapping, path)
+    return table[key]
+
+
+def replace_leaf(doc_mapping: dict[str, object], path: str, value: object) -> None:
+    """Set the leaf at dotted ``path`` of a :func:`to_mapping` result in place (KeyError if absent)."""
+    table, key = _table_of(doc_mapping, path)
+    table[key] = value
 
 
 def leaf_paths(doc: Document) -> list[str]:
-    """Dotted paths of every real (sweepable) leaf of ``doc``'s params."""
+    """Dotted paths of every scalar real (sweepable) leaf of ``doc``'s params (vectors, such as a start
+    configuration, are not swept by a single number)."""
     out: list[str] = []
 
     def walk(cls: type, prefix: str) -> None:
@@ -433,7 +446,7 @@ def leaf_paths(doc: Document) -> list[str]:
             path = f"{prefix}{name}"
             if isinstance(kind, Nested):
                 walk(kind.cls, path + ".")
-            elif isinstance(kind, Real):
+            elif isinstance(kind, Real) and kind.shape == ():
                 out.append(path)
 
     walk(KINDS[doc.kind].root, "")

@@ -51,7 +51,6 @@ ERRP_SPEC = {
 CASCADE_LEAVES = ("chi", "command_threshold")
 CASCADE_BOUNDS = {
     "chi": (0.25, 4.0, True),
-    "phi": (0.2, 0.95, False),
     "command_threshold": (0.15, 0.45, False),
 }
 CASCADE_SPEC = {

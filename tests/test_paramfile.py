@@ -93,6 +93,14 @@ CASES = [
     ("unknown kind", r'^kind = "errp"$', 'kind = "erp"', ["key 'kind' = 'erp'", "unknown kind"]),
     ("bad dtype", r'^dtype = "float32"$', 'dtype = "float16"', ["key 'dtype' = 'float16'"]),
     ("syntax", r"^tau = 1.0$", "tau = = 1.0", ["is not valid TOML", "line"]),
+    (
+        "batch axis",
+        r"^tau = 1.0$",
+        "tau = [1.0, 2.0]",
+        ["inference.tau", "must be a scalar (a file holds one"],
+    ),
+    ("overflow", r"^tau = 1.0$", "tau = 1e300", ["inference.tau", "overflows float32"]),
+    ("kind not a string", r'^kind = "errp"$', 'kind = ["errp"]', ["key 'kind'", "unknown kind"]),
 ]
 
 

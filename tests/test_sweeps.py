@@ -108,6 +108,9 @@ SPEC_ERRORS = [
         "one length",
     ),
     ('trials = 2\n[vary]\n"config.n" = {values = [3.0]}\n', "vary.config.n", "not a real leaf"),
+    ("trials = 2\nseed = 4294967296\n", "key 'seed'", "[0, 4294967295]"),
+    ('trials = 2\n[design]\nkind = "sobol"\npoints = 4\n', "key 'vary'", "needs at least one leaf"),
+    ('trials = 2\n[design]\nkind = "bounds"\n', "design.kind", "design of a tuning spec"),
 ]
 
 
@@ -129,6 +132,20 @@ def test_unknown_objective_and_wrong_base_kind(tmp_path):
     path.write_text(f'objective = "errp-episode"\nbase = "{base}"\ntrials = 1\n')
     with pytest.raises(paramfile.ParamFileError, match="needs a 'errp' file"):
         specs.load(path)
+
+
+def test_base_and_fixed_leaves(tmp_path, base_file):
+    """A missing base file is named as the spec's key; a leaf the objective's protocol fixes is refused;
+    a chunk larger than the work is cut to it."""
+    path = tmp_path / "s.toml"
+    path.write_text('objective = "errp-episode"\nbase = "nope.toml"\ntrials = 1\n')
+    with pytest.raises(paramfile.ParamFileError, match=rf"{path}: key 'base' = 'nope.toml': no such"):
+        specs.load(path)
+    path.write_text('objective = "filter-stats"\ntrials = 1\n[vary]\n"user.dt_s" = {values = [0.125]}\n')
+    with pytest.raises(paramfile.ParamFileError, match=r"vary.user.dt_s': is fixed by the 'filter-stats'"):
+        specs.load(path)
+    spec = specs.load(_spec(tmp_path, base_file, GRID.replace("chunk = 8", "chunk = 5000")))
+    assert runner.plan(spec).chunk == 36
 
 
 def test_point_outside_a_rule_is_named(tmp_path, base_file):

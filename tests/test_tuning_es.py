@@ -112,7 +112,32 @@ def test_cmaes_improves_a_slow_start_and_resumes(tmp_path, slow_base, capsys):
     assert best.config == {"n": 3, "max_actions": 60, "strategy": "greedy", "labelling": "max_normalised"}
     assert float(best.params.inference.tau) == pytest.approx(holdout.loc["tuned", "inference.tau"], rel=1e-6)
     assert main(["params", "check", str(out / "best.toml")]) == 0
-    # a second run reads every committed evaluation back and ends at the same point
+    # the incumbent changes only when the generation's best beats it on the same fresh trials; in
+    # generation 0 the incumbent is the start
+    spec = specs.load(spec_path)
+    goal = es.settings(spec, ["n_actions", "wrong_goal", "converged", "success", "p_max"]).goal
+    incumbent = es.base_values(spec)
+    for g in range(3):
+        re = es.pd.read_parquet(out / "evals" / f"reeval{g:03d}" / "chunks")
+        fit = [
+            goal.fitness({m: re[re.point == i][m].to_numpy().mean() for m in ("n_actions", "wrong_goal")})
+            for i in (0, 1)
+        ]
+        cand = history[(history.generation == g) & (history.kind == "candidate")]
+        best = cand.loc[cand.fitness.idxmin(), ["inference.tau", "inference.conv_p"]].to_numpy(float)
+        row = history[(history.generation == g) & (history.kind == "incumbent")]
+        now = row[["inference.tau", "inference.conv_p"]].to_numpy(float)[0]
+        np.testing.assert_allclose(now, best if fit[0] < fit[1] else incumbent)
+        incumbent = now
+    # lose a generation's and the hold-out's evaluations: a rerun recomputes them only, and ends the same
+    chunks = len(list((out / "evals").rglob("*.parquet")))
+    lost = list((out / "evals" / "gen002").rglob("*.parquet")) + list(
+        (out / "evals" / "holdout").rglob("*.parquet")
+    )
+    for path in lost:
+        path.unlink()
     capsys.readouterr()
     assert main(["tune", str(spec_path), "--out", str(out)]) == 0
-    assert capsys.readouterr().out.split("best:")[1] == first.split("best:")[1]
+    again = capsys.readouterr().out
+    assert f"({chunks - len(lost)} evaluation chunks resumed)" in again, again
+    assert again.split("best:")[1].split(";")[0] == first.split("best:")[1].split(";")[0]

@@ -48,6 +48,7 @@ class Objective(NamedTuple):
     description: str
     kind: str  # the documents kind its params come from
     build: Callable[[documents.Document], Trial]
+    fixed: tuple[str, ...] = ()  # leaves its protocol fixes at build time: a sweep may not vary them
 
 
 def _filter_stats(base: documents.Document) -> Trial:
@@ -179,10 +180,15 @@ OBJECTIVES: dict[str, Objective] = {
             "filter command metrics over the seed's 4-class protocol",
             "filters",
             _filter_stats,
+            fixed=("user.dt_s",),  # the protocol's intention sequence is built at 16 Hz
         ),
         Objective("errp-episode", "one online ErrP episode, random start and goal", "errp", _errp_episode),
         Objective(
-            "pick-place", "one closed-loop MI pick and place (kinematic Jaco2)", "pick-place", _pick_place
+            "pick-place",
+            "one closed-loop MI pick and place (kinematic Jaco2)",
+            "pick-place",
+            _pick_place,
+            fixed=("mi.dt_s", "ik.dt_s"),  # the trial's periods: config.control_per_filter, n_filter_steps
         ),
         Objective(
             "ik-reach", "one closed-loop IK run to a random target over or below the table", "ik", _ik_reach

@@ -54,7 +54,7 @@ class ChunkTask(NamedTuple):
 
     objective: str
     base: dict  # documents.to_mapping of the base document (its config is the static structure)
-    points: Any  # the points' params pytree, NumPy leaves with a leading point axis
+    params: Any  # the items' params pytree, NumPy leaves with a leading item axis (C, ...)
     point: np.ndarray  # (C,) int, the point of each item (padded)
     trial: np.ndarray  # (C,) int, the trial of each item (padded)
     seed: int
@@ -89,8 +89,7 @@ def compute_chunk(task: ChunkTask, device: jax.Device | None = None) -> dict[str
     where it ran."""
     with jax.enable_x64(task.base["dtype"] == "float64"):
         fn = _compiled(task.objective, json.dumps(task.base, sort_keys=True))
-        params = jax.tree.map(lambda a: a[task.point], task.points)
-        keys = item_keys(task.seed, task.trial)
+        params, keys = task.params, item_keys(task.seed, task.trial)
         if device is not None:
             params, keys = jax.device_put((params, keys), device)
         out = jax.device_get(fn(params, keys))
@@ -116,13 +115,16 @@ class Plan(NamedTuple):
         items = np.concatenate([items, np.full(self.chunk - valid, items[-1])])
         base = documents.to_mapping(self.spec.base)
         point, trial = np.divmod(items, self.spec.trials)
-        return ChunkTask(self.spec.objective, base, self.params, point, trial, self.spec.seed, valid)
+        params = jax.tree.map(lambda a: a[point], self.params)  # only this chunk's items travel
+        return ChunkTask(self.spec.objective, base, params, point, trial, self.spec.seed, valid)
 
 
 def plan(spec: specs.Spec) -> Plan:
     """Validate every point of the spec's design (a named error for a point outside a rule) and size
     the chunks."""
     pts = specs.points(spec)
+    n = len(pts) * spec.trials
+    spec = spec._replace(chunk=min(spec.chunk or DEFAULT_CHUNK, n))  # no chunk larger than the work
     return plan_points(spec, pts, specs.point_documents(spec, pts))
 
 

@@ -28,6 +28,7 @@ file, the key and the rule.
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
 import json
 from collections.abc import Mapping
@@ -76,14 +77,15 @@ def _err(file: str, path: str, value: object, rule: str) -> paramfile.ParamFileE
     return paramfile.ParamFileError(file, path, value, rule)
 
 
-def _count(file: str, raw: Mapping, key: str, lo: int, default: int | None = None) -> int | None:
+def _count(
+    file: str, raw: Mapping, key: str, lo: int, default: int | None = None, hi: int | None = None
+) -> int | None:
     if key not in raw:
-        if default is None:
-            return None
         return default
     value = raw[key]
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise _err(file, key, value, f"must be an integer >= {lo}")
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi):
+        rule = f"must be an integer >= {lo}" if hi is None else f"must be an integer in [{lo}, {hi}]"
+        raise _err(file, key, value, rule)
     return value
 
 
@@ -160,16 +162,20 @@ def parse(
                 file, "objective", objective.name, f"needs a {objective.kind!r} base, got {base.kind!r}"
             )
     elif "base" in raw:
+        if not isinstance(raw["base"], str):
+            raise _err(file, "base", raw["base"], "must be the path of a parameter file")
         base_path = Path(raw["base"])
         if not base_path.is_absolute() and root is not None:
             base_path = root / base_path
+        if not base_path.is_file():
+            raise _err(file, "base", raw["base"], f"no such parameter file ({base_path})")
         base = documents.load(base_path, kind=objective.kind)
     else:
         base = documents.defaults(objective.kind)
     trials = _count(file, raw, "trials", 1)
     if trials is None:
         raise _err(file, "trials", paramfile.NO_VALUE, "missing: the trials per point (an integer >= 1)")
-    seed = _count(file, raw, "seed", 0, default=0)
+    seed = _count(file, raw, "seed", 0, default=0, hi=2**32 - 1)  # a uint32 PRNG seed
     chunk = _count(file, raw, "chunk", 1)
     design_raw = raw.get("design", {"kind": "bounds" if "tune" in raw else "grid"})
     if not isinstance(design_raw, Mapping):
@@ -179,7 +185,7 @@ def parse(
             raise _err(file, f"design.{key}", design_raw[key], "unknown key (valid keys: kind, points)")
     design = design_raw.get("kind", "grid")
     if design not in DESIGNS:
-        raise _err(file, "design.kind", design, f"must be one of {list(DESIGNS)}")
+        raise _err(file, "design.kind", design, f"must be one of {list(DESIGNS[:4])}")
     n_points = _count(file, design_raw, "points", 1)
     if design in ("random", "sobol") and n_points is None:
         raise _err(file, "design.points", paramfile.NO_VALUE, f"a {design} design needs points (>= 1)")
@@ -192,6 +198,16 @@ def parse(
         raise _err(file, "vary", vary_raw, 'must be a table of "key.path" = {...}')
     leaves = documents.leaf_paths(base)
     vary = tuple(_vary(file, path, v, design, leaves) for path, v in vary_raw.items())
+    for v in vary:
+        if v.path in objective.fixed:
+            rule = (
+                f"is fixed by the {objective.name!r} objective's protocol: change it in the base file's kind"
+            )
+            raise _err(
+                file, f"vary.{v.path}", paramfile.NO_VALUE, rule + " only with the protocol (not swept)"
+            )
+    if design in ("random", "sobol") and not vary:
+        raise _err(file, "vary", {}, f"a {design} design needs at least one leaf to vary")
     if design == "list":
         lengths = {len(v.values) for v in vary}
         if len(lengths) > 1:
@@ -262,16 +278,33 @@ def stack(docs: list[documents.Document]) -> Any:
     return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *[d.params for d in docs])
 
 
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """SHA-256 of bcijax's installed Python sources and the JAX/jaxlib versions: results computed by
+    other code are not resumed into."""
+    import jaxlib
+
+    import bcijax
+
+    h = hashlib.sha256(f"jax {jax.__version__} jaxlib {jaxlib.__version__}".encode())
+    for path in sorted(Path(bcijax.__file__).parent.rglob("*.py")):
+        h.update(path.as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def digest(spec: Spec, pts: np.ndarray, version: str) -> str:
-    """SHA-256 of the spec as read, the base document, the design's points and the package version: a
-    results folder belongs to exactly one of these."""
+    """SHA-256 of the spec as read, the base document, the points, the trials and seed, the package
+    version and :func:`code_digest`: a results folder belongs to exactly one of these."""
     payload = {
         "spec": spec.raw,
         "base": documents.to_mapping(spec.base),
         "points": np.asarray(pts).tolist(),
         "trials": spec.trials,
         "seed": spec.seed,
+        "chunk": spec.chunk,
         "version": version,
+        "code": code_digest(),
     }
     text = json.dumps(payload, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -42,8 +42,14 @@ from bcijax.stats import mean_ci
 from bcijax.sweeps import runner
 from bcijax.sweeps import spec as specs
 
-REEVAL_SEED = 1_000
-HOLDOUT_SEED = 1_000_000
+GENERATION, REEVALUATION, HOLDOUT = 0, 1, 2  # the random streams of a tuning run
+
+
+def stream_seed(seed: int, stream: int, index: int = 0) -> int:
+    """A uint32 seed for evaluation ``index`` of ``stream`` (generation, re-evaluation, hold-out) of a
+    run seeded ``seed``: independent draws (NumPy's SeedSequence), so a re-evaluation and the hold-out
+    never reuse a generation's trials, whatever the seed."""
+    return int(np.random.SeedSequence([seed, stream, index]).generate_state(1)[0])
 
 
 class Goal(NamedTuple):
@@ -57,9 +63,8 @@ class Goal(NamedTuple):
     penalty: float
 
     def fitness(self, means: Mapping[str, np.ndarray]) -> np.ndarray:
-        f = self.sign * np.asarray(means[self.metric], np.float64)
-        if self.then:
-            f = f + self.then_weight * np.asarray(means[self.then], np.float64)
+        """:meth:`score` of the means plus ``penalty`` per unit of each constraint's excess."""
+        f = self.score(means)
         for metric, bound in self.constraints:
             f = f + self.penalty * np.maximum(0.0, np.asarray(means[metric]) - bound)
         return f
@@ -123,13 +128,23 @@ def settings(spec: specs.Spec, metrics: list[str]) -> Settings:
             raise err(key, name, f"not a metric of {spec.objective!r} ({', '.join(metrics)})")
         return name
 
+    def number(key, value, lo=None):
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value)
+        if not ok or (lo is not None and value < lo):
+            raise err(key, value, "must be a finite number" + ("" if lo is None else f" >= {lo:g}"))
+        return float(value)
+
     known("minimize" if "minimize" in t else "maximize", metric)
     then = known("then", t["then"]) if "then" in t else None
     constraints = []
+    if not isinstance(t.get("constraints", []), list):
+        raise err("constraints", t["constraints"], "must be an array of {metric = NAME, max = NUMBER}")
     for i, c in enumerate(t.get("constraints", [])):
         if not isinstance(c, Mapping) or set(c) != {"metric", "max"}:
             raise err(f"constraints[{i}]", c, "must be {metric = NAME, max = NUMBER}")
-        constraints.append((known(f"constraints[{i}].metric", c["metric"]), float(c["max"])))
+        constraints.append(
+            (known(f"constraints[{i}].metric", c["metric"]), number(f"constraints[{i}].max", c["max"]))
+        )
 
     def count(key, default, lo=1):
         v = t.get(key, default)
@@ -146,9 +161,9 @@ def settings(spec: specs.Spec, metrics: list[str]) -> Settings:
         metric,
         1.0 if "minimize" in t else -1.0,
         then,
-        float(t.get("then_weight", 1e-3)),
+        number("then_weight", t.get("then_weight", 1e-3), 0.0),
         tuple(constraints),
-        float(t.get("penalty", 1000.0)),
+        number("penalty", t.get("penalty", 1000.0), 0.0),
     )
     return Settings(
         goal,
@@ -180,21 +195,15 @@ def _from_unit(spec: specs.Spec, unit: np.ndarray) -> np.ndarray:
 def base_values(spec: specs.Spec) -> np.ndarray:
     """(V,) the base document's values of the tuned leaves."""
     mapping = documents.to_mapping(spec.base)
-    values = []
-    for v in spec.vary:
-        table: Any = mapping
-        for key in v.path.split("."):
-            table = table[key]
-        values.append(float(table))
-    return np.asarray(values)
+    return np.asarray([float(documents.get_leaf(mapping, v.path)) for v in spec.vary])
 
 
 def evaluate(
     spec: specs.Spec, pts: np.ndarray, trials: int, seed: int, out: Path, executor
 ) -> tuple[dict[str, np.ndarray], pd.DataFrame, np.ndarray]:
     """Per-point metric means of ``pts`` (P, V) (NaN where ``ok`` is False: the point breaks a parameter
-    rule), the per-trial table, and ``ok``; ``trials`` trials each from ``seed``, stored as a resumable
-    sweep folder ``out``."""
+    rule), the per-trial table, ``ok`` and the number of chunks found committed; ``trials`` trials each
+    from ``seed``, stored as a resumable sweep folder ``out``."""
     ok = np.ones(len(pts), bool)
     docs = []
     for i, row in enumerate(pts):
@@ -203,17 +212,17 @@ def evaluate(
         except paramfile.ParamFileError:
             ok[i] = False
     if not ok.any():  # no point to run: every candidate breaks a parameter rule
-        return {}, pd.DataFrame(), ok
-    sub = spec._replace(trials=trials, seed=seed, design="list", vary=spec.vary)
+        return {}, pd.DataFrame(), ok, 0
+    sub = spec._replace(trials=trials, seed=seed, design="list")
     good = pts[ok]
     p = runner.plan_points(sub, good, docs)
-    raw, _ = runner.execute(p, out, executor, progress=False)
+    raw, resumed = runner.execute(p, out, executor, progress=False)
     trials, table = runner.tables(p, raw)
     means = {m: np.full(len(pts), np.nan) for m in table.columns if not m.endswith((".lo", ".hi"))}
     for m in means:
         means[m][ok] = table[m].to_numpy()
     trials["point"] = np.flatnonzero(ok)[trials.point.to_numpy()]  # numbered as in pts
-    return means, trials, ok
+    return means, trials, ok, resumed
 
 
 class TuneResult(NamedTuple):
@@ -222,6 +231,7 @@ class TuneResult(NamedTuple):
     history: pd.DataFrame
     holdout: pd.DataFrame
     summary: str
+    resumed_chunks: int = 0  # evaluation chunks read back from an earlier, interrupted run
 
 
 def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True) -> TuneResult:
@@ -238,14 +248,20 @@ def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True
     es_params = es.default_params.replace(std_init=0.25)
     key = jax.random.PRNGKey(spec.seed)
     state = es.init(key, jnp.asarray(_to_unit(spec, start)), es_params)
-    rows, incumbent, incumbent_fit = [], start, np.inf
+    rows, incumbent, incumbent_fit, resumed = [], start, np.nan, 0
     for g in range(s.generations):
         key, k_ask, k_tell = jax.random.split(key, 3)
         unit, state = es.ask(k_ask, state, es_params)
         pts = _from_unit(spec, np.asarray(unit, np.float64))
-        means, _, ok = evaluate(
-            spec, pts, spec.trials, spec.seed + g, out / "evals" / f"gen{g:03d}", executor
+        means, _, ok, n = evaluate(
+            spec,
+            pts,
+            spec.trials,
+            stream_seed(spec.seed, GENERATION, g),
+            out / "evals" / f"gen{g:03d}",
+            executor,
         )
+        resumed += n
         means = means or {m: np.full(len(pts), np.nan) for m in metrics}
         fit = s.goal.fitness(means)
         worst = np.nanmax(np.where(ok, fit, -np.inf)) if ok.any() else 0.0
@@ -264,11 +280,14 @@ def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True
             rows.append(row)
         best = int(np.argmin(fit))
         check_pts = np.stack([pts[best], incumbent])
-        re_means, _, re_ok = evaluate(
-            spec, check_pts, s.reeval_trials, REEVAL_SEED + g, out / "evals" / f"reeval{g:03d}", executor
+        re_seed = stream_seed(spec.seed, REEVALUATION, g)
+        re_means, _, re_ok, n = evaluate(
+            spec, check_pts, s.reeval_trials, re_seed, out / "evals" / f"reeval{g:03d}", executor
         )
-        re_fit = np.where(re_ok, s.goal.fitness(re_means), np.inf)
-        if re_fit[0] < re_fit[1] or not np.isfinite(incumbent_fit):
+        resumed += n
+        re_fit = np.where(re_ok, s.goal.fitness(re_means) if re_means else np.inf, np.inf)
+        # the incumbent (the start before any generation) changes only when beaten on the same fresh trials
+        if re_fit[0] < re_fit[1]:
             incumbent, incumbent_fit = pts[best], re_fit[0]
         else:
             incumbent_fit = re_fit[1]
@@ -283,13 +302,16 @@ def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True
                 flush=True,
             )
     history = pd.DataFrame(rows)
-    return _finish(spec, s, out, executor, start, incumbent, history, metrics)
+    result = _finish(spec, s, out, executor, start, incumbent, history, metrics)
+    return result._replace(resumed_chunks=resumed + result.resumed_chunks)
 
 
 def _finish(spec, s: Settings, out: Path, executor, start, best, history, metrics) -> TuneResult:
     """Held-out start vs best on fresh seeds, the exported file, the tables and the figure."""
     pts = np.stack([start, best])
-    _, trials, _ = evaluate(spec, pts, s.holdout_trials, HOLDOUT_SEED, out / "evals" / "holdout", executor)
+    _, trials, _, resumed = evaluate(
+        spec, pts, s.holdout_trials, stream_seed(spec.seed, HOLDOUT), out / "evals" / "holdout", executor
+    )
     rows = []
     score = {}  # per trial: the objective without the constraints' penalty (a penalty is on means)
     for name, index in (("start", 0), ("tuned", 1)):
@@ -332,7 +354,7 @@ def _finish(spec, s: Settings, out: Path, executor, start, best, history, metric
         + ", ".join(f"{v.path} = {best[j]:.4g}" for j, v in enumerate(spec.vary))
         + f"; wrote {out}/best.toml"
     )
-    return TuneResult(out, best_doc, history, holdout, summary)
+    return TuneResult(out, best_doc, history, holdout, summary, resumed)
 
 
 def _plot(history: pd.DataFrame, holdout: pd.DataFrame, goal: Goal, path: Path) -> None:

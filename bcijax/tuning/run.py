@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from bcijax import documents, paramfile
@@ -34,21 +35,41 @@ def _gradient(spec: specs.Spec, out: Path) -> es.TuneResult:
             raise paramfile.ParamFileError(
                 file, f"tune.{key}", t[key], f"not a gradient-tuning key ({sorted(allowed)})"
             )
+
+    def err(key, value, rule):
+        return paramfile.ParamFileError(file, key, value, rule)
+
+    def positive(key, value, integer=False):
+        kind = int if integer else int | float
+        if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value) or value <= 0:
+            raise err(f"tune.{key}", value, f"must be a positive {'integer' if integer else 'number'}")
+        return value
+
     temperature = t.get("temperature", [0.05, 0.005])
-    if not (isinstance(temperature, list) and len(temperature) == 2 and all(x > 0 for x in temperature)):
-        raise paramfile.ParamFileError(file, "tune.temperature", temperature, "must be [T0, T1], both > 0")
+    if not (isinstance(temperature, list) and len(temperature) == 2):
+        raise err("tune.temperature", temperature, "must be [T0, T1], both > 0")
+    for x in temperature:
+        positive("temperature", x)
+    if not spec.vary:
+        raise err("vary", {}, "name at least one cascade leaf to tune, with lo and hi")
+    for v in spec.vary:
+        if v.lo is None:
+            raise err(f"vary.{v.path}", v.values, "tuning needs bounds: lo and hi")
     paths = [v.path for v in spec.vary]
     bounds = {v.path: (v.lo, v.hi) for v in spec.vary}
+    steps = positive("steps", t.get("steps", 60), integer=True)
+    learning_rate = positive("learning_rate", t.get("learning_rate", 0.05))
+    holdout = positive("holdout_trials", t.get("holdout_trials", spec.trials), integer=True)
     r = gradient.tune_gradient(
         spec.base,
         paths,
         bounds,
-        steps=int(t.get("steps", 60)),
+        steps=steps,
         trials=spec.trials,
         seed=spec.seed,
-        learning_rate=float(t.get("learning_rate", 0.05)),
+        learning_rate=float(learning_rate),
         temperature=(float(temperature[0]), float(temperature[1])),
-        heldout_trials=int(t.get("holdout_trials", spec.trials)),
+        heldout_trials=holdout,
     )
     out.mkdir(parents=True, exist_ok=True)
     r.history.to_parquet(out / "history.parquet", index=False)
@@ -109,6 +130,10 @@ def run_tune(spec: specs.Spec, out: Path, executor=None) -> es.TuneResult:
     if method == "cmaes":
         return es.tune_cmaes(spec, Path(out), executor)
     if method == "gradient":
+        if executor is not None:
+            raise paramfile.ParamFileError(
+                spec.file, "tune.method", method, "gradient tuning runs in this process (no --executor dask)"
+            )
         return _gradient(spec, Path(out))
     raise paramfile.ParamFileError(spec.file, "tune.method", method, "must be cmaes or gradient")
 
