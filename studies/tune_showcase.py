@@ -12,9 +12,10 @@
   at the dozen trials per candidate a few minutes allow. Start: the seed's parameters (section III.B).
 
 The study's parameter file (``--params``) is the base document; the study's ``trials`` is the number
-of trials per candidate evaluation. Each writes the tuning run's folder (history, convergence figure,
-held-out start-vs-tuned table with 95% CIs, ``best.toml``) and a copy of the tuned file as
-``tuned.toml``, a file every study of the same kind and the robot loop load with ``--params``.
+of trials per candidate evaluation, and the re-evaluations and the hold-out scale with it. Each
+writes the tuning run's folder (history, convergence figure, held-out start-vs-tuned table with 95%
+CIs, ``best.toml``) and a copy of the tuned file as ``tuned.toml``, a file every study of the same
+kind and the robot loop load with ``--params``.
 ``tune-errp`` runs a second search with the greedy strategy's exploration probability ``epsilon``
 tuned as well (``tuning-epsilon/``, ``tuned-epsilon.toml``).
 """
@@ -76,6 +77,8 @@ CASCADE_SPEC = {
 }
 
 
+#: the studies' default trials per evaluation (their [tune] tables' sizes are for these)
+STUDY_TRIALS = {"tune-errp": 400, "tune-cascade": 10}
 #: tune-errp's second run: the greedy strategy's exploration probability tuned as well
 ERRP_EPSILON = {"inference.epsilon": {"lo": 0.0, "hi": 0.5}}
 
@@ -83,6 +86,13 @@ ERRP_EPSILON = {"inference.epsilon": {"lo": 0.0, "hi": 0.5}}
 def _run(
     raw: dict, name: str, trials: int, out: Path, doc: documents.Document, seed: int, tag: str = ""
 ) -> str:
+    """One tuning run of ``raw`` at ``trials`` per evaluation; the re-evaluations and the hold-out are
+    sized in proportion (the ``[tune]`` table's sizes are for the study's default trials)."""
+    default = STUDY_TRIALS[name]
+    tune = dict(raw["tune"])
+    for key in ("reeval_trials", "holdout_trials"):
+        tune[key] = max(1, round(tune[key] * trials / default))
+    raw = {**raw, "tune": tune}
     spec = specs.parse({**raw, "trials": trials, "seed": seed}, f"<study {name}{tag}>", base=doc)
     folder = out / f"tuning{tag}"
     shutil.rmtree(folder, ignore_errors=True)  # a study recomputes (bcijax tune resumes)
@@ -95,7 +105,7 @@ def _run(
 @register(
     "tune-errp",
     "CMA-ES on tau and p_c: fewest ErrP actions with a wrong-goal rate <= 5% (seed 001 mean online user)",
-    default_trials=400,
+    default_trials=STUDY_TRIALS["tune-errp"],
     kind="errp",
 )
 def run_errp(trials: int, seed: int, out: Path, params: documents.Document) -> str:
@@ -108,7 +118,7 @@ def run_errp(trials: int, seed: int, out: Path, params: documents.Document) -> s
 @register(
     "tune-cascade",
     "CMA-ES on both cascade filters (chi, threshold): shortest restricted mean pick-and-place time",
-    default_trials=10,
+    default_trials=STUDY_TRIALS["tune-cascade"],
     kind="pick-place",
 )
 def run_cascade(trials: int, seed: int, out: Path, params: documents.Document) -> str:

@@ -141,3 +141,20 @@ def test_cmaes_improves_a_slow_start_and_resumes(tmp_path, slow_base, capsys):
     again = capsys.readouterr().out
     assert f"({chunks - len(lost)} evaluation chunks resumed)" in again, again
     assert again.split("best:")[1].split(";")[0] == first.split("best:")[1].split(";")[0]
+
+
+def test_tune_errp_study_at_a_tiny_size(tmp_path):
+    """The registered showcase study runs both searches and exports files every errp study loads."""
+    from bcijax import studies
+
+    study = studies.get("tune-errp")
+    summary = study.run(4, 0, tmp_path, study.defaults())
+    assert "tau, p_c:" in summary and "tau, p_c, epsilon:" in summary
+    for tag in ("", "-epsilon"):
+        doc = documents.load(tmp_path / f"tuned{tag}.toml", kind="errp")
+        holdout = es.pd.read_csv(tmp_path / f"holdout{tag}.csv").set_index("point")
+        assert holdout.loc["tuned", "n"] == 40  # 4000 held-out trials at 400 per evaluation, scaled to 4
+        assert float(doc.params.inference.tau) == pytest.approx(
+            holdout.loc["tuned", "inference.tau"], rel=1e-6
+        )
+    assert (tmp_path / "tuning" / "convergence.png").stat().st_size > 0
