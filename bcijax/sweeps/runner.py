@@ -198,7 +198,7 @@ def _atomic_write(path: Path, data: bytes) -> None:
 
 class LocalExecutor:
     """Chunks on this machine: one thread per JAX device (``bcijax.batch.use_cpu_cores``), each chunk
-    on one device."""
+    on one device; the devices' first chunks (their compilations) one after the other."""
 
     name = "local"
 
@@ -207,11 +207,19 @@ class LocalExecutor:
 
     def run(self, p: Plan, pending: list[int], commit: Callable[[int, dict], None]) -> None:
         devices = self.devices
+        # each device's first chunk (its compilation) runs on this thread, one after the other, so that
+        # XLA never compiles from two threads at once; the rest run one thread per device
+        first, rest = pending[: len(devices)], pending[len(devices) :]
+        for i, c in enumerate(first):
+            commit(c, compute_chunk(p.task(c), devices[i]))
+        if not rest:
+            return
         with ThreadPoolExecutor(len(devices)) as pool:
-            futures = {}
-            for i, c in enumerate(pending):
-                futures[c] = pool.submit(compute_chunk, p.task(c), devices[i % len(devices)])
-            for c in pending:
+            futures = {
+                c: pool.submit(compute_chunk, p.task(c), devices[i % len(devices)])
+                for i, c in enumerate(rest)
+            }
+            for c in rest:
                 commit(c, futures[c].result())
 
     def close(self) -> None:
