@@ -124,18 +124,18 @@ def tree_from_mapping(
             if np.ndim(values[name]) != len(kind.shape):  # a file holds one parameter set, no batch axes
                 want = "a scalar" if not kind.shape else f"an array of {len(kind.shape)} dimension(s)"
                 raise ParamFileError(file, where, value, f"must be {want} (a file holds one parameter set)")
+            if isinstance(kind, Real):  # a finite number can overflow the file's dtype (1e300 in float32)
+                big = np.abs(np.asarray(values[name], np.float64)) > np.finfo(dtype).max
+                if np.any(big):
+                    raise ParamFileError(
+                        file, where, value, f"overflows {np.dtype(dtype).name} (the file's dtype)"
+                    )
     try:
         tree = spec.build(values, dtype)
     except InvalidParameter as exc:
         names = [n.strip() for n in exc.name.split(",")]
         shown = ", ".join(_join(path, n) for n in names)
         raise ParamFileError(file, shown, exc.value, exc.rule) from None
-    for name in spec.names:  # a finite number can overflow the file's dtype (1e300 in float32)
-        leaf = getattr(tree, name)
-        if not isinstance(spec.fields[name], Nested) and jnp.issubdtype(leaf.dtype, jnp.floating):
-            if not np.all(np.isfinite(np.asarray(leaf))):
-                rule = f"overflows {np.dtype(leaf.dtype).name} (the file's dtype)"
-                raise ParamFileError(file, _join(path, name), mapping[name], rule)
     return tree
 
 
