@@ -76,6 +76,7 @@ def test_pick_place_is_run_trials():
 
 def test_ik_reach_is_rollout():
     from bcijax.ik import quaternion, srmtp
+    from bcijax.ik.tasks import task_layout
     from bcijax.sim import pick_place_setup
 
     doc = documents.defaults("ik")
@@ -90,6 +91,8 @@ def test_ik_reach_is_rollout():
         q0 = jnp.asarray(pick_place_setup.START_Q_RAD, jnp.float32)
         _, log = srmtp.rollout(model, doc.params.ik, q0, p_t, R_t, objectives.IK_STEPS)
         assert got["final_error_m"][i] == pytest.approx(float(log.pos_error_m[-1]), rel=1e-4, abs=1e-6)
-        assert got["min_joint_margin_rad"][i] <= float(jnp.min(log.sigma[0])) + 1e-6
+        layout = task_layout(model, doc.params.ik.sphere_radii_m.shape[-1])
+        joints = float(jnp.min(log.sigma[:, layout.joints]))
+        assert got["min_joint_margin_rad"][i] == pytest.approx(joints, rel=1e-4, abs=1e-6)
     # the IK keeps every set: no run ends with a violated task, and no step was invalid
     assert np.all(got["violated"] == 0.0) and np.all(got["invalid_steps"] == 0.0)

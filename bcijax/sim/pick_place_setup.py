@@ -23,7 +23,7 @@ from bcijax.ik import quaternion, srmtp
 from bcijax.papers import gillini
 from bcijax.policies import mode_machine
 from bcijax.robots import load_model
-from bcijax.sim.pick_place_trial import TrialConfig, TrialParams, trial_params
+from bcijax.sim.pick_place_trial import TrialConfig, TrialParams, check_trial_params, trial_params
 from bcijax.users import mi_user_params
 from bcijax.users import pick_place_intention as intention
 
@@ -166,8 +166,16 @@ def from_document(doc, filter: str | None = None, log: bool = False) -> tuple[Tr
         n_filter_steps=c["n_filter_steps"],
         log=log,
     )
-    params = trial_params(
-        config,
+    params = trial_params_of(p, filter)
+    check_trial_params(config, params)
+    return config, params
+
+
+def trial_params_of(p, filter: str) -> TrialParams:
+    """The :class:`TrialParams` of a ``pick-place`` document's params (:class:`~bcijax.documents.
+    PickPlaceParams`) with its ``filter`` ("cascade" or "argmax"): a restructuring only, so it also
+    runs traced, on a batch of points (validate with :func:`check_trial_params` outside ``jit``)."""
+    return TrialParams(
         mi=p.mi,
         user=p.user,
         filter=p.cascade if filter == "cascade" else p.argmax,
@@ -178,4 +186,3 @@ def from_document(doc, filter: str | None = None, log: bool = False) -> tuple[Tr
         object_m=p.start.object_m,
         reset_filter_on_switch=p.start.reset_filter_on_switch,
     )
-    return config, params

@@ -103,17 +103,7 @@ def _pick_place(base: documents.Document) -> Trial:
 
     def trial(params, key):
         p = params
-        tp = pick_place_trial.TrialParams(
-            mi=p.mi,
-            user=p.user,
-            filter=p.cascade if config.filter == "cascade" else p.argmax,
-            policy=p.policy,
-            ik=p.ik,
-            tasks=p.tasks,
-            q0_rad=p.start.q0_rad,
-            object_m=p.start.object_m,
-            reset_filter_on_switch=p.start.reset_filter_on_switch,
-        )
+        tp = pick_place_setup.trial_params_of(p, config.filter)
         r, _ = pick_place_trial.trial(config, tp, key)
         ok = r.completed & ~r.failed_grasp & ~r.safety_violated
         return {

@@ -107,16 +107,16 @@ class Plan(NamedTuple):
     params: Any  # the points' params (P, ...)
     chunk: int
     n_chunks: int
+    base: dict  # documents.to_mapping(spec.base), what each chunk task carries
 
     def task(self, c: int) -> ChunkTask:
         n = len(self.points) * self.spec.trials
         items = np.arange(c * self.chunk, min(n, (c + 1) * self.chunk))
         valid = len(items)
         items = np.concatenate([items, np.full(self.chunk - valid, items[-1])])
-        base = documents.to_mapping(self.spec.base)
         point, trial = np.divmod(items, self.spec.trials)
         params = jax.tree.map(lambda a: a[point], self.params)  # only this chunk's items travel
-        return ChunkTask(self.spec.objective, base, params, point, trial, self.spec.seed, valid)
+        return ChunkTask(self.spec.objective, self.base, params, point, trial, self.spec.seed, valid)
 
 
 def plan(spec: specs.Spec) -> Plan:
@@ -136,7 +136,8 @@ def plan_points(spec: specs.Spec, pts: np.ndarray, docs: list[documents.Document
     n = len(pts) * spec.trials
     chunk = spec.chunk or min(DEFAULT_CHUNK, n)
     params = specs.stack(docs)
-    return Plan(spec, specs.digest(spec, pts, __version__), pts, params, chunk, -(-n // chunk))
+    base = documents.to_mapping(spec.base)
+    return Plan(spec, specs.digest(spec, pts, __version__), pts, params, chunk, -(-n // chunk), base)
 
 
 class Store:
