@@ -91,6 +91,19 @@ Velocity gains kv: estimates (a stiff velocity servo, as in the arm's velocity m
       </body>
     </body>
   </worldbody>
+  <!--
+  Self-collision exclusions. MuJoCo already drops contacts between a body and its parent, except where the
+  parent is welded to the world (jaco2_base), so link1-base has to be listed. Every other pair of arm geoms
+  keeps colliding: within the ranges (joints 1, 3, 5, 7 continuous) the hand and the wrist links can fold
+  back onto the base, the shoulder and the upper arm, and those are genuine self-collisions (fractions in
+  docs/robots.md, "Self-collision exclusions and gravity"). The geoms are unchanged.
+  -->
+  <contact>
+    <!-- link1's capsule (z 0.12..0.2755 m, r 0.045, so from 0.075 m up) sits inside the base cylinder
+         (r 0.045, up to 0.15 m) on the J1 axis, and J1 only turns it about that axis: overlapping by
+         construction, 75 mm deep at every configuration. -->
+    <exclude body1="jaco2_base" body2="link1"/>
+  </contact>
   <actuator>
     <!-- velocity servos; ctrlrange = the joint velocity limits (rad/s), read by bcijax.robots -->
     <velocity name="joint1" joint="joint1" kv="20" ctrlrange="-0.6283185307179586 0.6283185307179586"/>

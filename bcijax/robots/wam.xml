@@ -105,6 +105,39 @@ Collision capsules and the gimbal pointer (0.10 m beyond the flange): estimates.
       </body>
     </body>
   </worldbody>
+  <!--
+  Self-collision exclusions. MuJoCo already drops contacts between a body and its parent, except where the
+  parent is welded to the world (wam_base), so link1-base has to be listed. Each pair below overlaps by
+  construction of the estimated collision geoms (depths: mj_geomDistance over 5,000 random configurations
+  within the ranges; fractions in docs/robots.md, "Self-collision exclusions and gravity"). Every other
+  pair of arm geoms keeps colliding: the ones that can meet within the ranges (the hand and pointer
+  folding back onto the upper arm or the base, the wrist onto the upper arm near J4's 3.1 stop) are
+  genuine fold-over contacts. The geoms themselves are unchanged (bcijax.sim.arm_check, the IK clearance).
+  -->
+  <contact>
+    <!-- link1's capsule (the shoulder housing, r 0.10) sits inside the base cylinder on the J1 axis, and J1
+         only turns it about that axis: 214 mm deep at every configuration. -->
+    <exclude body1="wam_base" body2="link1"/>
+    <!-- link2's capsule (r 0.08) lies along the J2 axis 0.346 m up, so its underside dips 14 mm into the
+         base cylinder's top (0.28 m) whatever J1 and J2: overlapping by construction. -->
+    <exclude body1="wam_base" body2="link2"/>
+    <!-- the upper arm's capsule starts 0.08 m from the shoulder point, inside the round end of link1's
+         capsule (r 0.10) around the J2 axis: 70-77 mm deep at every configuration. -->
+    <exclude body1="link1" body2="link3"/>
+    <!-- at the elbow: the upper arm's capsule ends on the J4 axis (r 0.05) and the forearm's starts
+         0.075 m from that point (r 0.045): 20-42 mm deep at every configuration. -->
+    <exclude body1="link3" body2="link5"/>
+    <!-- at the wrist: the forearm's capsule ends 0.05 m before the wrist centre (r 0.045) and the flange
+         starts there (r 0.04): 35 mm deep at every configuration. The exclusion also covers the pointer
+         (on link7), which stays at least 24 mm from the forearm within the ranges. -->
+    <exclude body1="link5" body2="link7"/>
+    <!-- an artefact of the estimated base cylinder (r 0.12, top at 0.28 m, 0.066 m below the J2 axis):
+         the upper arm's root, 0.14 m from the shoulder point, dips up to 44 mm into its rim once |J2|
+         exceeds about 1.7 rad (14% of configurations). The real arm reaches its J2 stops (+/-2.0 rad)
+         without touching its base: libbarrett's home rests at J2 = -2.0. Beyond the root, the upper arm
+         cannot reach the base within the ranges. -->
+    <exclude body1="wam_base" body2="link3"/>
+  </contact>
   <actuator>
     <!-- velocity servos; ctrlrange = the joint velocity limits (rad/s), read by bcijax.robots -->
     <velocity name="joint1" joint="joint1" kv="60" ctrlrange="-2 2"/>
