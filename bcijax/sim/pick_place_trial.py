@@ -65,6 +65,8 @@ class TrialConfig:
     n_filter_steps: int = 1920  # trial length in filter steps: 120 s at 16 Hz
     plant: Plant = KINEMATIC
     safety_tol: float = 2e-3  # m or rad: a set-based task below -safety_tol is a safety failure
+    place_tol_m: float = 0.06  # m, physics: a placed object within this of the target (the ROA radius)
+    upright_tol_rad: float = 0.35  # rad, physics: a placed object tilted by more has fallen over
     log: bool = False  # also return the per-step log (16 Hz)
 
     def __post_init__(self):
@@ -184,6 +186,8 @@ class TrialResult(NamedTuple):
     switches: jax.Array  # () int32, mode changes
     commands: jax.Array  # () int32, filter steps with a command
     wrong_commands: jax.Array  # () int32, commands different from a non-rest intention
+    arm_contact: jax.Array  # () bool, the arm touched an obstacle (physics plants; also safety_violated)
+    object_lost: jax.Array  # () bool, the object slipped, or was not left standing at its target (physics)
 
 
 class TrialLog(NamedTuple):
@@ -238,101 +242,194 @@ def trial_joints(config: TrialConfig, params: TrialParams, key: jax.Array) -> tu
     return result, joints
 
 
-def _trial(config: TrialConfig, params: TrialParams, key: jax.Array, joints: bool):
-    model, plant = config.ik, config.plant
+class Controller(NamedTuple):
+    """Everything a trial carries besides the plant: the jitted control step's state (one trial)."""
+
+    mi: mi.MIUserState
+    filter: object  # the filter's state (cascade or argmax)
+    user: intention.PickPlaceUserState
+    policy: mode_machine.PolicyState
+    minima: jax.Array  # (2,) minima of the joint and the table tasks
+    counts: jax.Array  # (2,) int32, commands, wrong commands
+    command: jax.Array  # () int32, this filter period's command (-1: none)
+    mode_at_tick: jax.Array  # () int32, the machine's mode when the filter period began
+
+
+class TickAux(NamedTuple):
+    """What :func:`tick_begin` saw, for the log."""
+
+    p_ee_m: jax.Array
+    R_ee: jax.Array
+    q_rad: jax.Array
+    wanted: jax.Array
+    probs: jax.Array
+    f_out: object
+
+
+def controller_init(config: TrialConfig, params: TrialParams, key: jax.Array, q0_rad: jax.Array):
+    """The :class:`Controller` at the start of a trial with the arm at ``q0_rad`` and the (2, 2) keys
+    ``(k_init, k_run)`` split from ``key``: returns ``(controller, k_run)``; the filter period ``i``
+    uses ``jax.random.split(k_run, n_filter_steps)[i]``."""
+    model = config.ik
     filt = FILTERS[config.filter]
-    dt_c = params.mi.dt_s / config.control_per_filter
     k_init, k_run = jax.random.split(key)
-    separation = mi.separation_for_accuracy(params.mi.accuracy, N_CLASSES)
-
-    def pose(q):
-        return kinematics.site_pose(model.kin, q, model.tool_site)
-
-    plant0 = plant.init(params.q0_rad)
-    p0, _ = pose(plant.position(plant0))
-    policy0 = mode_machine.init(params.policy, params.tasks, p0, params.object_m)
+    p0, _ = kinematics.site_pose(model.kin, q0_rad, model.tool_site)
     dtype = p0.dtype
-    carry0 = (
-        mi.init(params.mi, k_init, N_CLASSES),
-        filt.init(params.filter),
-        intention.init(),
-        policy0,
-        plant0,
-        jnp.full(2, jnp.inf, dtype),  # minima of the joint and the table tasks
-        jnp.zeros(2, jnp.int32),  # commands, wrong commands
+    policy0 = mode_machine.init(params.policy, params.tasks, p0, params.object_m)
+    ctrl = Controller(
+        mi=mi.init(params.mi, k_init, N_CLASSES),
+        filter=filt.init(params.filter),
+        user=intention.init(),
+        policy=policy0,
+        minima=jnp.full(2, jnp.inf, dtype),
+        counts=jnp.zeros(2, jnp.int32),
+        command=jnp.asarray(-1, jnp.int32),
+        mode_at_tick=policy0.mode,
     )
+    return ctrl, k_run
 
-    def control(inner, command, mode_at_tick):
-        policy, plant_state, minima = inner
+
+def tick_begin(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, key: jax.Array):
+    """The start of a filter period: the user sees the end effector at ``q``, the classifier emits a
+    sample (PRNG ``key``), the filter decides this period's command. Returns ``(controller, aux)``."""
+    model = config.ik
+    filt = FILTERS[config.filter]
+    separation = mi.separation_for_accuracy(params.mi.accuracy, N_CLASSES)
+    p_ee, R_ee = kinematics.site_pose(model.kin, q, model.tool_site)
+    user, wanted = intention.intention(params.user, ctrl.user, params.policy, params.tasks, ctrl.policy, p_ee)
+    mi_state, sample = mi.step(params.mi, ctrl.mi, wanted, key, separation)
+    f_state, f_out = filt.step(params.filter, ctrl.filter, sample.probs)
+    command = f_out.command.astype(jnp.int32)
+    issued = command >= 0
+    counts = ctrl.counts + jnp.stack([issued, issued & (wanted >= 0) & (command != wanted)]).astype(jnp.int32)
+    ctrl = ctrl._replace(
+        mi=mi_state, filter=f_state, user=user, counts=counts, command=command, mode_at_tick=ctrl.policy.mode
+    )
+    return ctrl, TickAux(p_ee, R_ee, q, wanted, sample.probs, f_out)
+
+
+def control(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, object_m=None):
+    """One control period: the mode machine and the IK at the measured joints ``q`` (and, from a
+    physics plant, the measured object position ``object_m`` (3,) m). Returns ``(controller, qdot,
+    grip)``: the joint-velocity command (nv,) rad/s and the gripper command (() bool, closed)."""
+    model = config.ik
+    dt_c = params.mi.dt_s / config.control_per_filter
+    policy = ctrl.policy
+    if object_m is not None:  # the physical object, not the machine's idea of it
+        policy = policy._replace(object_m=jnp.asarray(object_m, policy.object_m.dtype))
+    frame = kinematics.site_jacobian(model.kin, q, model.tool_site)  # shared by the machine and the IK
+    p_ee, R_ee, _ = frame
+    # a command decided in one mode is not applied after the machine has left that mode
+    command = jnp.where(policy.mode == ctrl.mode_at_tick, ctrl.command, -1)
+    policy = mode_machine.step(params.policy, params.tasks, policy, command, p_ee, R_ee, dt_c)
+    R_des = quaternion.to_matrix(policy.quat_des)
+    out = srmtp.step(model, params.ik, q, policy.p_des_m, R_des, frame)
+    minima = jnp.minimum(ctrl.minima, _set_task_minima(model, params.ik, out.sigma))
+    return ctrl._replace(policy=policy, minima=minima), out.qdot, policy.holding
+
+
+def tick_end(config: TrialConfig, params: TrialParams, ctrl: Controller) -> Controller:
+    """The end of a filter period: evidence accumulated for one mode's commands does not carry into
+    the next mode (the filter restarts when the machine switched during the period)."""
+    filt = FILTERS[config.filter]
+    restart = (ctrl.policy.mode != ctrl.mode_at_tick) & params.reset_filter_on_switch
+    fresh = filt.init(params.filter)
+    return ctrl._replace(filter=jax.tree.map(lambda a, b: jnp.where(restart, a, b), fresh, ctrl.filter))
+
+
+def _object_obs(plant: Plant, plant_state):
+    return None if plant.object_pose is None else plant.object_pose(plant_state)[0]
+
+
+def _trial(config: TrialConfig, params: TrialParams, key: jax.Array, joints: bool):
+    plant = config.plant
+    dt_c = params.mi.dt_s / config.control_per_filter
+    plant0 = plant.init(params.q0_rad)
+    ctrl0, k_run = controller_init(config, params, key, plant.position(plant0))
+    dtype = ctrl0.minima.dtype
+
+    def inner_step(carry):
+        ctrl, plant_state = carry
         q = plant.position(plant_state)
-        frame = kinematics.site_jacobian(model.kin, q, model.tool_site)  # shared by the machine and the IK
-        p_ee, R_ee, _ = frame
-        # a command decided in one mode is not applied after the machine has left that mode
-        command = jnp.where(policy.mode == mode_at_tick, command, -1)
-        policy = mode_machine.step(params.policy, params.tasks, policy, command, p_ee, R_ee, dt_c)
-        R_des = quaternion.to_matrix(policy.quat_des)
-        out = srmtp.step(model, params.ik, q, policy.p_des_m, R_des, frame)
-        minima = jnp.minimum(minima, _set_task_minima(model, params.ik, out.sigma))
-        return (policy, plant.step(plant_state, out.qdot, dt_c), minima), (q, out.qdot)
+        ctrl, qdot, grip = control(config, params, ctrl, q, _object_obs(plant, plant_state))
+        plant_state = plant.step(plant.grip(plant_state, grip), qdot, dt_c)
+        return (ctrl, plant_state), (q, qdot)
 
     def tick(carry, k):
-        mi_state, f_state, user, policy, plant_state, minima, counts = carry
-        q = plant.position(plant_state)
-        p_ee, R_ee = pose(q)
-        user, wanted = intention.intention(params.user, user, params.policy, params.tasks, policy, p_ee)
-        mi_state, sample = mi.step(params.mi, mi_state, wanted, k, separation)
-        f_state, f_out = filt.step(params.filter, f_state, sample.probs)
-        command = f_out.command.astype(jnp.int32)
-        issued = command >= 0
-        counts = counts + jnp.stack([issued, issued & (wanted >= 0) & (command != wanted)]).astype(jnp.int32)
-        inner = (policy, plant_state, minima)
+        ctrl, plant_state = carry
+        ctrl, aux = tick_begin(config, params, ctrl, plant.position(plant_state), k)
+        inner = (ctrl, plant_state)
         if joints:
             inner, (q_c, qdot_c) = jax.lax.scan(
-                lambda c, _: control(c, command, policy.mode), inner, None, length=config.control_per_filter
+                lambda c, _: inner_step(c), inner, None, length=config.control_per_filter
             )
         else:
-            inner = jax.lax.fori_loop(
-                0, config.control_per_filter, lambda _, c: control(c, command, policy.mode)[0], inner
-            )
-        switched = inner[0].mode != policy.mode
-        policy, plant_state, minima = inner
-        # evidence accumulated for one mode's commands does not carry into the next mode
-        restart = switched & params.reset_filter_on_switch
-        fresh = filt.init(params.filter)
-        f_state = jax.tree.map(lambda a, b: jnp.where(restart, a, b), fresh, f_state)
-        carry = (mi_state, f_state, user, policy, plant_state, minima, counts)
+            inner = jax.lax.fori_loop(0, config.control_per_filter, lambda _, c: inner_step(c)[0], inner)
+        ctrl, plant_state = inner
+        ctrl = tick_end(config, params, ctrl)
+        carry = (ctrl, plant_state)
         joint_log = JointLog(q_c, qdot_c) if joints else None
         if not config.log:
             return carry, (None, joint_log)
-        half = jnp.asarray(0.5, dtype)
-        log = TrialLog(
-            time_s=policy.time_s,
-            mode=policy.mode,
-            phase=policy.phase,
-            task=policy.task,
-            intention=wanted,
-            command=command,
-            probs=sample.probs,
-            y_direction=getattr(f_out, "y_direction", half),
-            y_sense=getattr(f_out, "y_sense", half),
-            s=policy.s,
-            p_des_m=policy.p_des_m,
-            quat_des=policy.quat_des,
-            p_ee_m=p_ee,
-            quat_ee=quaternion.from_matrix(R_ee),
-            q_rad=q,
-            object_m=policy.object_m,
-            holding=policy.holding,
-        )
-        return carry, (log, joint_log)
+        return carry, (_log_row(ctrl, aux, dtype), joint_log)
 
     keys = jax.random.split(k_run, config.n_filter_steps)
-    final, (log, joint_log) = jax.lax.scan(tick, carry0, keys)
+    (ctrl, plant_state), (log, joint_log) = jax.lax.scan(tick, (ctrl0, plant0), keys)
     if joints:  # (n_filter_steps, control_per_filter, nv) -> one row per control step
         joint_log = jax.tree.map(lambda a: a.reshape(-1, a.shape[-1]), joint_log)
-    _, _, _, policy, _, minima, counts = final
-    violated = jnp.any(minima < -config.safety_tol)
-    result = TrialResult(
+    final_object = None if plant.object_pose is None else plant.object_pose(plant_state)
+    result = finish(config, params, ctrl, plant.events(plant_state), final_object)
+    return result, log, joint_log
+
+
+def _log_row(ctrl: Controller, aux: TickAux, dtype) -> TrialLog:
+    policy, f_out = ctrl.policy, aux.f_out
+    half = jnp.asarray(0.5, dtype)
+    return TrialLog(
+        time_s=policy.time_s,
+        mode=policy.mode,
+        phase=policy.phase,
+        task=policy.task,
+        intention=aux.wanted,
+        command=ctrl.command,
+        probs=aux.probs,
+        y_direction=getattr(f_out, "y_direction", half),
+        y_sense=getattr(f_out, "y_sense", half),
+        s=policy.s,
+        p_des_m=policy.p_des_m,
+        quat_des=policy.quat_des,
+        p_ee_m=aux.p_ee_m,
+        quat_ee=quaternion.from_matrix(aux.R_ee),
+        q_rad=aux.q_rad,
+        object_m=policy.object_m,
+        holding=policy.holding,
+    )
+
+
+def finish(
+    config: TrialConfig, params: TrialParams, ctrl: Controller, events, final_object=None
+) -> TrialResult:
+    """The :class:`TrialResult` of a trial's final controller, the plant's :class:`PlantEvents` and
+    (from a physics plant) the object's final pose ``(p (3,) m, quat (4,))``.
+
+    With a physics plant, a control period with a contact between an arm geom and an obstacle is a
+    safety failure, and the object is lost when it slipped out of the gripper or, on a completed trial,
+    does not stand (tilt <= ``config.upright_tol_rad``) within ``config.place_tol_m`` (horizontal) of
+    the last task's target.
+    """
+    policy, minima, counts = ctrl.policy, ctrl.minima, ctrl.counts
+    contact = jnp.asarray(events.contact_periods) > 0
+    violated = jnp.any(minima < -config.safety_tol) | contact
+    lost = jnp.asarray(events.slipped, bool)
+    if final_object is not None:
+        p_obj, quat = final_object
+        target = params.tasks.target_m[-1]
+        off = jnp.linalg.norm(p_obj[:2] - target[:2])
+        # the object's z axis against the vertical: cos(tilt) = 1 - 2 (x^2 + y^2) of its quaternion
+        cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)
+        misplaced = (off > config.place_tol_m) | (cos_tilt < np.cos(config.upright_tol_rad))
+        lost = lost | (policy.done & misplaced)
+    return TrialResult(
         completed=policy.done,
         time_s=policy.done_time_s,
         failed_grasp=policy.grasp_failed,
@@ -344,8 +441,9 @@ def _trial(config: TrialConfig, params: TrialParams, key: jax.Array, joints: boo
         switches=policy.switches,
         commands=counts[0],
         wrong_commands=counts[1],
+        arm_contact=contact,
+        object_lost=lost,
     )
-    return result, log, joint_log
 
 
 @functools.lru_cache(maxsize=16)

@@ -1,0 +1,133 @@
+"""The host-stepped runner: a jitted control step for the whole batch, then a plant outside JAX, repeat.
+
+::
+
+    controllers = init(params, keys, q0)                       (jitted, vmapped)
+    every control period t:
+        controllers, qdot, grip = step(params, controllers, q, object, key, t % P == 0)  (jitted)
+        plant.grip(grip); plant.step(qdot, dt)                 (MuJoCo C on every core, or a driver)
+        q, object = plant.position(), plant.object_pose()
+    result = finish(params, controllers, plant.events(), object)   (jitted, vmapped)
+
+This is the real-time loop's shape (one compiled step, then a driver), so the same loop runs a batch
+of simulated trials on :class:`bcijax.sim.host_physics.BatchPhysics` and, with ``n = 1``, an arm behind
+a driver with that interface (``reset``, ``position``, ``object_pose``, ``grip``, ``step``, ``events``).
+
+For the pick-and-place trial (:mod:`bcijax.sim.pick_place_trial`) ``P = control_per_filter`` control
+periods make one filter period: the first also ends the previous one (the filter's restart on a mode
+switch) and begins it (user, classifier, filter), around the same
+:func:`~bcijax.sim.pick_place_trial.control` step that the in-graph trial scans. One function, compiled
+once per configuration and batch shape, serves every phase (an unbatched ``lax.cond``).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from bcijax.errors import InvalidParameter
+from bcijax.sim import pick_place_trial as ppt
+
+
+@functools.lru_cache(maxsize=8)
+def _pick_place_program(config: ppt.TrialConfig):
+    """The jitted, vmapped pieces of a pick-and-place trial for ``config``: ``init``, ``step`` and
+    ``finish``. ``step(params, ctrl, q, object, key, begin)`` is one control period; with ``begin``
+    (unbatched: the same for every trial) it first ends the previous filter period and begins the next
+    (:func:`~bcijax.sim.pick_place_trial.tick_end` then ``tick_begin``: nothing happens between the
+    two, so this is the in-graph order). One compilation serves every phase."""
+
+    def init(params, key):
+        ctrl, k_run = ppt.controller_init(config, params, key, params.q0_rad)
+        return ctrl, jax.random.split(k_run, config.n_filter_steps)
+
+    def step(params, ctrl, q, obj, key, begin):
+        q = q.astype(ctrl.minima.dtype)
+
+        def new_period(c):
+            return ppt.tick_begin(config, params, ppt.tick_end(config, params, c), q, key)[0]
+
+        ctrl = jax.lax.cond(begin, new_period, lambda c: c, ctrl)
+        return ppt.control(config, params, ctrl, q, obj)
+
+    def finish(params, ctrl, events, final_object):
+        ctrl = ppt.tick_end(config, params, ctrl)
+        return ppt.finish(config, params, ctrl, events, final_object)
+
+    vstep = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, None))
+    return jax.jit(jax.vmap(init)), jax.jit(vstep), jax.jit(jax.vmap(finish))
+
+
+def check_period(config: ppt.TrialConfig, params: ppt.TrialParams, plant) -> float:
+    """The control period every trial shares with the plant (s); raises :class:`InvalidParameter` when
+    the trials' periods ``mi.dt_s / control_per_filter`` differ from each other or from the plant's."""
+    periods = np.asarray(params.mi.dt_s, np.float64).ravel() / config.control_per_filter
+    dt = float(periods[0])
+    if not np.allclose(periods, dt, rtol=1e-6, atol=0):
+        raise InvalidParameter(
+            "mi.dt_s", np.unique(periods).tolist(), "host-stepped trials must share one period"
+        )
+    plant_dt = getattr(getattr(plant, "config", None), "control_dt_s", dt)
+    if abs(plant_dt - dt) > 1e-6 * dt:
+        raise InvalidParameter(
+            "mi.dt_s",
+            dt * config.control_per_filter,
+            f"the control period must be the plant's ({plant_dt} s)",
+        )
+    return dt
+
+
+def run_pick_place(
+    config: ppt.TrialConfig,
+    params: ppt.TrialParams,
+    keys: jax.Array,
+    plant,
+    per_trial: bool = False,
+    progress: str | None = None,
+) -> ppt.TrialResult:
+    """Pick-and-place trials, one per PRNG key (``keys`` (n, 2)), host-stepped on ``plant`` (a
+    :class:`~bcijax.sim.host_physics.BatchPhysics` or :class:`~bcijax.sim.host_physics.KinematicPhysics`
+    of ``n`` simulations). ``config.plant`` is ignored (the plant is outside the graph). Returns the
+    :class:`~bcijax.sim.pick_place_trial.TrialResult` of every trial (NumPy, leading axis n), the same
+    result as :func:`~bcijax.sim.pick_place_trial.run_trials` on the same plant in the graph.
+    """
+    if config.log:
+        raise InvalidParameter("config.log", True, "host-stepped trials return summaries only")
+    n = int(np.shape(keys)[0])
+    if getattr(plant, "n", n) != n:
+        raise InvalidParameter("plant", plant.n, f"must have one simulation per key ({n})")
+    if not per_trial:
+        params = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
+    ppt.check_trial_params(config, params)
+    dt = check_period(config, params, plant)
+    init, step, finish = _pick_place_program(config)
+    ctrl, tick_keys = init(params, jnp.asarray(keys))
+    tick_keys = np.asarray(tick_keys)
+    dtype = np.dtype(ctrl.minima.dtype)
+    plant.reset(np.asarray(params.q0_rad, np.float64))
+
+    def observe():
+        pose = plant.object_pose()
+        return plant.position().astype(dtype), None if pose is None else pose[0].astype(dtype)
+
+    q, obj = observe()
+    ticks = range(config.n_filter_steps)
+    if progress:
+        ticks = tqdm(ticks, desc=progress, unit="tick", leave=False)
+    for i in ticks:
+        key = tick_keys[:, i]
+        for phase in range(config.control_per_filter):
+            ctrl, qdot, grip = step(params, ctrl, q, obj, key, phase == 0)
+            plant.grip(np.asarray(grip))
+            plant.step(np.asarray(qdot, np.float64), dt)
+            q, obj = observe()
+    pose = plant.object_pose()
+    events = jax.tree.map(jnp.asarray, plant.events())
+    result = finish(
+        params, ctrl, events, None if pose is None else tuple(jnp.asarray(a, dtype) for a in pose)
+    )
+    return jax.tree.map(np.asarray, result)
