@@ -1,7 +1,7 @@
 """The ``bcijax`` command line: list and run the registered studies.
 
 bcijax study list
-bcijax study run NAME [--trials N] [--seed S] [--out DIR] [--params FILE]
+bcijax study run NAME [--trials N] [--seed S] [--out DIR] [--params FILE] [--plant P]
                                                FILE: a parameter file of the study's kind
 bcijax study all [--seed S] [--out DIR] [--jobs J]
                                                every study at its default size (the main job), J at
@@ -27,7 +27,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from bcijax.errors import BcijaxError
+from bcijax.errors import BcijaxError, InvalidParameter
 from bcijax.paramfile import NO_VALUE, ParamFileError
 
 
@@ -54,6 +54,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None, help="output folder (default ./out/NAME)")
     run.add_argument(
         "--params", type=Path, default=None, help="parameter file of the study's kind (default: its defaults)"
+    )
+    run.add_argument(
+        "--plant",
+        choices=("kinematic", "mujoco", "mjx"),
+        default=None,
+        help="the arm's plant: kinematic (default), mujoco (MuJoCo C, host-stepped), mjx (in the graph)",
     )
     params = sub.add_parser("params", help="show or check parameter files").add_subparsers(
         dest="action", required=True
@@ -85,10 +91,14 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run_one(name: str, trials: int | None, seed: int, out: Path, params: Path | None = None) -> None:
+def _run_one(
+    name: str, trials: int | None, seed: int, out: Path, params: Path | None = None, plant: str | None = None
+) -> None:
     from bcijax import documents, studies
 
     study = studies.get(name)
+    if plant is not None and plant not in study.plants:
+        raise InvalidParameter("--plant", plant, f"study {name!r} runs on {', '.join(study.plants)}")
     n = study.default_trials if trials is None else trials
     doc = study.defaults() if params is None else documents.load(params, kind=study.kind)
     start = time.perf_counter()
@@ -97,7 +107,12 @@ def _run_one(name: str, trials: int | None, seed: int, out: Path, params: Path |
         print(f"[{name}] parameters from {params}", flush=True)
     out.mkdir(parents=True, exist_ok=True)
     documents.save(doc, out / "params.toml", header=f"the parameters of this run of {name}")
-    summary = study.run(n, seed, out, doc)
+    if len(study.plants) > 1:
+        plant = plant or "kinematic"
+        print(f"[{name}] plant: {plant}", flush=True)
+        summary = study.run(n, seed, out, doc, plant=plant)
+    else:
+        summary = study.run(n, seed, out, doc)
     print(f"[{name}] {summary}")
     print(f"[{name}] wrote {out}/ in {time.perf_counter() - start:.1f} s", flush=True)
 
@@ -246,7 +261,14 @@ def main(argv: list[str] | None = None) -> int:
             for study in studies.STUDIES.values():
                 print(f"{study.name:24s} {study.description} (default trials: {study.default_trials})")
         elif args.action == "run":
-            _run_one(args.name, args.trials, args.seed, args.out or Path("out") / args.name, args.params)
+            _run_one(
+                args.name,
+                args.trials,
+                args.seed,
+                args.out or Path("out") / args.name,
+                args.params,
+                args.plant,
+            )
         else:
             _run_all(args.seed, args.out, args.jobs)
     except BcijaxError as exc:

@@ -30,6 +30,7 @@ from bcijax.ik import kinematics
 from bcijax.papers import jaquier
 from bcijax.sim import errp as ee
 from bcijax.sim import wam_reach
+from bcijax.sim.plant import KINEMATIC
 from bcijax.studies.jaquier_table2 import START_FIXED, cell, episode_config, subject_user
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
@@ -63,12 +64,32 @@ def grid_episode(seed: int, doc: Document):
     return jax.tree.map(lambda a: np.asarray(a)[i], result), jax.tree.map(lambda a: np.asarray(a)[i], log)
 
 
+def arm_moves(model, params, q0, p_from, p_to, steps: int, plant: str):
+    """The moves ``p_from -> p_to`` ((M, 3) m) from ``q0`` on ``plant`` ("kinematic", "mujoco": MuJoCo C
+    host-stepped, "mjx": in the graph): final ``q``, the (M, steps) log and the plant's events (NumPy)."""
+    if plant == "mujoco":
+        from bcijax.sim import host_physics, host_stepped, physics
+
+        sim = host_physics.BatchPhysics(physics.physics_config("wam", float(params.dt_s)), 1)
+        q, log = host_stepped.run_reach(model, params, q0[None], p_from[None], p_to[None], steps, sim)
+        return q[0], jax.tree.map(lambda a: a[0], log), jax.tree.map(lambda a: a[0], sim.events())
+    pl = KINEMATIC
+    if plant == "mjx":
+        from bcijax.sim import physics
+        from bcijax.sim.mjx_plant import mjx_plant
+
+        pl = mjx_plant(physics.physics_config("wam", float(params.dt_s)))
+    run = jax.jit(lambda q, a, b: wam_reach.moves(model, params, q, a, b, steps, pl))
+    return jax.tree.map(np.asarray, run(q0, p_from, p_to))
+
+
 @register(
     "jaquier-wam",
     "one ErrP episode with the WAM pointing at the grid (IK, parabolic profile)",
     kind="wam-reach",
+    plants=("kinematic", "mujoco", "mjx"),
 )
-def run(trials: int, seed: int, out: Path, params: Document) -> str:
+def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinematic") -> str:
     doc = params
     result, log = grid_episode(seed, doc)
     n = doc.config["n"]
@@ -82,9 +103,13 @@ def run(trials: int, seed: int, out: Path, params: Document) -> str:
     centre, first = (
         wam_reach.cell_target_m(params, jnp.asarray(rc)) for rc in ((n // 2, n // 2), states_rc[0])
     )
-    q, _ = jax.jit(lambda q: wam_reach.move(model, params, q, centre, first, steps))(q)  # go to the start
-    episode = jax.jit(lambda q, s, n, g: wam_reach.arm_episode(model, params, q, s, n, g, steps))
-    q_end, arm = episode(q, jnp.asarray(states_rc[: n_steps + 1]), n_steps, jnp.asarray(goal_rc))
+    p_from, p_to = wam_reach.episode_moves(
+        params, jnp.asarray(states_rc[: n_steps + 1]), n_steps, jnp.asarray(goal_rc)
+    )
+    # go to the start cell, then the episode: one plant state throughout
+    p_from, p_to = jnp.concatenate([centre[None], p_from]), jnp.concatenate([first[None], p_to])
+    q_end, arm, events = arm_moves(model, params, q, p_from, p_to, steps, plant)
+    arm = jax.tree.map(lambda a: np.asarray(a)[1:], arm)  # the episode's moves
     pointer = np.asarray(arm.p_pointer_m)  # (moves, steps, 3)
     reference = np.asarray(arm.p_ref_m)
     tips = np.concatenate(
@@ -93,7 +118,7 @@ def run(trials: int, seed: int, out: Path, params: Document) -> str:
     aims = reference[:, -1]
     errors = np.linalg.norm(tips - aims, axis=-1)
     margin = float(np.min(np.asarray(arm.sigma_min)))
-    duration = float(np.asarray(arm.time_s)[-1, -1]) + float(params.dt_s)
+    duration = float(np.asarray(arm.time_s)[-1, -1] - np.asarray(arm.time_s)[0, 0]) + float(params.dt_s)
     table = pd.DataFrame(
         {
             "move": np.arange(len(errors)),
@@ -126,4 +151,10 @@ def run(trials: int, seed: int, out: Path, params: Document) -> str:
         f"({goal_rc[0] + 1};{goal_rc[1] + 1}), {duration:.1f} s with the arm; "
         f"worst end-of-move pointing error {errors.max() * 1e3:.2f} mm, smallest joint margin "
         f"{margin:.3f} rad"
+        + (
+            ""
+            if plant == "kinematic"
+            else f"; {plant} physics: {int(events.contact_periods)} control periods with an arm contact "
+            f"(safety), the pointer on the board in {int(events.touch_periods)}"
+        )
     )

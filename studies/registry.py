@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
 from bcijax.errors import BcijaxError
@@ -20,14 +19,20 @@ class Study(NamedTuple):
     name: str
     description: str
     default_trials: int  # trials at the default size (1 for single-run figures)
-    run: Callable[[int, int, Path, Document], str]
+    run: Callable[..., str]
     kind: str  # the parameter-file kind it takes (bcijax.documents.KINDS)
+    plants: tuple[str, ...] = ("kinematic",)  # the plants it runs on (PLANTS); run(..., plant=) if several
 
     def defaults(self) -> Document:
         """The study's default parameter document."""
         from bcijax import documents
 
         return documents.defaults(self.kind)
+
+
+#: The plants a study can run its arm on: the kinematic integrator, MuJoCo C host-stepped
+#: (bcijax.sim.host_stepped), MJX in the graph (bcijax.sim.mjx_plant).
+PLANTS = ("kinematic", "mujoco", "mjx")
 
 
 class UnknownStudy(BcijaxError):
@@ -37,14 +42,17 @@ class UnknownStudy(BcijaxError):
 STUDIES: dict[str, Study] = {}
 
 
-def register(name: str, description: str, default_trials: int = 1, *, kind: str):
+def register(name: str, description: str, default_trials: int = 1, *, kind: str, plants=("kinematic",)):
     """Decorator: register ``run(trials, seed, out_dir, params) -> str`` under ``name``, taking
-    parameter files of ``kind``."""
+    parameter files of ``kind``; a study with several ``plants`` (of :data:`PLANTS`) is called with
+    ``plant=`` one of them."""
+    if not set(plants) <= set(PLANTS):
+        raise ValueError(f"study {name!r}: plants must be among {PLANTS}, not {plants}")
 
-    def wrap(run: Callable[[int, int, Path, Document], str]) -> Callable[[int, int, Path, Document], str]:
+    def wrap(run: Callable[..., str]) -> Callable[..., str]:
         if name in STUDIES:
             raise ValueError(f"study {name!r} is registered twice")
-        STUDIES[name] = Study(name, description, default_trials, run, kind)
+        STUDIES[name] = Study(name, description, default_trials, run, kind, tuple(plants))
         return run
 
     return wrap

@@ -131,3 +131,48 @@ def run_pick_place(
         params, ctrl, events, None if pose is None else tuple(jnp.asarray(a, dtype) for a in pose)
     )
     return jax.tree.map(np.asarray, result)
+
+
+@functools.lru_cache(maxsize=8)
+def _reach_program(model, steps: int):
+    """The jitted WAM reaching step (:func:`bcijax.sim.wam_reach.reach_step`), vmapped over episodes."""
+    from bcijax.sim import wam_reach
+
+    def step(params, q, p_from, p_to, k, t0):
+        return wam_reach.reach_step(model, params, q.astype(params.dt_s.dtype), p_from, p_to, k, t0)
+
+    return jax.jit(jax.vmap(step, in_axes=(None, 0, 0, 0, None, None)))
+
+
+def run_reach(model, params, q0_rad, p_from_m, p_to_m, steps: int, plant, progress: str | None = None):
+    """WAM moves host-stepped on ``plant`` (a :class:`~bcijax.sim.host_physics.BatchPhysics` of the
+    ``wam`` scene with ``n`` simulations): ``n`` episodes of ``M`` profiled moves ``p_from -> p_to``
+    ((n, M, 3) m each, e.g. :func:`bcijax.sim.wam_reach.episode_moves`), ``steps`` control steps each,
+    from joint angles ``q0_rad`` (n, 7), with the reaching parameters ``params`` shared. The same
+    control step as :func:`bcijax.sim.wam_reach.arm_episode` in the graph. Returns the final joint
+    angles (n, 7) and the :class:`~bcijax.sim.wam_reach.ReachLog` shaped (n, M, steps, ...) (NumPy).
+    """
+    p_from_m, p_to_m = np.asarray(p_from_m), np.asarray(p_to_m)
+    n, moves = p_from_m.shape[:2]
+    if p_to_m.shape != p_from_m.shape or p_from_m.shape[2:] != (3,):
+        raise InvalidParameter("p_from_m", p_from_m.shape, "p_from_m and p_to_m must both be (n, M, 3) m")
+    if getattr(plant, "n", n) != n:
+        raise InvalidParameter("plant", plant.n, f"must have one simulation per episode ({n})")
+    dt = float(params.dt_s)
+    plant_dt = getattr(getattr(plant, "config", None), "control_dt_s", dt)
+    if abs(plant_dt - dt) > 1e-6 * dt:
+        raise InvalidParameter("dt_s", dt, f"must be the plant's control period ({plant_dt} s)")
+    step = _reach_program(model, steps)
+    dtype = np.dtype(params.dt_s.dtype)
+    plant.reset(np.broadcast_to(np.asarray(q0_rad, np.float64), (n, 7)))
+    rows = []
+    for m in tqdm(range(moves), desc=progress, leave=False, disable=not progress):
+        a, b = jnp.asarray(p_from_m[:, m], dtype), jnp.asarray(p_to_m[:, m], dtype)
+        t0 = jnp.asarray(m * steps * dt, dtype)
+        for k in range(steps):
+            qdot, log = step(params, plant.position().astype(dtype), a, b, jnp.asarray(k, dtype), t0)
+            plant.step(np.asarray(qdot, np.float64), dt)
+            rows.append(log)
+    logs = jax.tree.map(lambda *r: np.stack([np.asarray(x) for x in r], axis=1), *rows)  # (n, M*steps, ...)
+    logs = jax.tree.map(lambda a: a.reshape(n, moves, steps, *a.shape[2:]), logs)
+    return plant.position(), logs

@@ -9,12 +9,15 @@ compensation from the model::
 
     v_ref <- v_ref + (1 - exp(-dt_c / tau)) (clip(qdot_cmd, -vmax, vmax) - v_ref)   (first-order lag)
     q_ref <- q_ref + v_ref dt_c
-    torque = clip(kp (q_ref - q) + kd (v_ref - qdot) + g(q), -torque_max, torque_max)
+    Jaco2:  torque = clip(kp (q_ref - q) + kd (v_ref - qdot) + g(q), -torque_max, torque_max)
+    WAM:    torque = clip(kp (q_ref - q) + kd (v_ref - qdot), -torque_max, torque_max) + g(q)
 
 ``vmax`` is the model's velocity limit (the velocity actuators' ``ctrlrange`` in the model file),
 ``torque_max`` its torque limit (``actuatorfrcrange``), ``g(q)`` the model's gravity torque (MuJoCo
-``gravcomp``, counted as actuator torque so that the cap applies to it too; tests/test_gravity.py checks
-it against Pinocchio's RNEA). MuJoCo evaluates the PD as a ``general`` actuator ``kp ctrl - kp q - kd
+``gravcomp``; tests/test_gravity.py checks it against Pinocchio's RNEA). The Jaco2's limits are its
+actuators' effort limits, which bound the whole torque (gravity compensation counted as actuator
+torque); the WAM's are the caps of libbarrett's joint controllers (``control_signal_limit``), which
+bound the controller's output, to which libbarrett's gravity compensation is added. MuJoCo evaluates the PD as a ``general`` actuator ``kp ctrl - kp q - kd
 qdot`` with ``ctrl = q_ref + kd/kp v_ref``.
 
 - **Jaco2** (scene ``jaco2_table``): Kinova's inner loop as a first-order response of time constant
@@ -166,8 +169,12 @@ def _compiled(config: PhysicsConfig) -> tuple[mujoco.MjModel, SceneLayout]:
         if body.name in arm_bodies:
             body.gravcomp = 1.0
     for joint in joints:
-        joint.actgravcomp = True
+        # the Jaco2's torque limits bound what its actuators deliver, gravity compensation included; the
+        # WAM's caps are those of libbarrett's joint controllers, whose output the gravity torque is
+        # added to (libbarrett's gravityCompensate), so its gravity compensation is not capped
+        joint.actgravcomp = config.arm == "jaco2"
     kp, kd = gains(config)
+    caps = arm_limits(load_model(config.arm)).torque_nm
     for i, act in enumerate(spec.actuators):
         act.dyntype = mujoco.mjtDyn.mjDYN_NONE
         act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
@@ -178,6 +185,11 @@ def _compiled(config: PhysicsConfig) -> tuple[mujoco.MjModel, SceneLayout]:
         act.biasprm[1] = -kp[i]
         act.biasprm[2] = -kd[i]
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE  # ctrl is a position: drive_command limits speed
+        if (
+            config.arm == "wam"
+        ):  # the controller's output cap, control_signal_limit (the model's torque limit)
+            act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            act.forcerange = [-caps[i], caps[i]]
     has_object = config.arm == "jaco2"
     if has_object:
         # the table top (z = 0) as a plane: the same surface where the arm works, and a collision MJX has

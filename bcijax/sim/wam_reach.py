@@ -196,6 +196,27 @@ def cell_target_m(params: ReachParams, rc: jax.Array) -> jax.Array:
     return params.cells_m[r, c] - offset
 
 
+def reach_step(
+    model: srmtp.IKModel,
+    params: ReachParams,
+    q: jax.Array,
+    p_from_m: jax.Array,
+    p_to_m: jax.Array,
+    k: jax.Array,
+    t0_s: jax.Array,
+) -> tuple[jax.Array, ReachLog]:
+    """Control step ``k`` of a move ``p_from -> p_to`` at the measured joints ``q``: the IK's joint
+    velocities (nv,) rad/s and the step's :class:`ReachLog` row (the in-graph moves and the
+    host-stepped runner share it)."""
+    dtype = params.dt_s.dtype
+    R_target = jnp.asarray(R_POINT, dtype)
+    t = k * params.dt_s
+    p_ref, v_ref, _ = profile.segment(p_from_m, p_to_m, t, params.move_s)
+    frame = kinematics.site_jacobian(model.kin, q, model.tool_site)  # shared with the IK
+    out = srmtp.step(model, params.ik, q, p_ref + v_ref / params.ik.k_pos, R_target, frame)
+    return out.qdot, ReachLog(t0_s + t, p_ref, frame[0], q, jnp.min(out.sigma), out.ori_error)
+
+
 def _move(
     model: srmtp.IKModel,
     params: ReachParams,
@@ -208,17 +229,11 @@ def _move(
 ):
     """:func:`move` on a plant state: returns the final plant state and the (steps,) log."""
     dtype = params.dt_s.dtype
-    R_target = jnp.asarray(R_POINT, dtype)
     p_from_m, p_to_m = jnp.asarray(p_from_m, dtype), jnp.asarray(p_to_m, dtype)
 
     def body(x, k):
-        q = plant.position(x)
-        t = k * params.dt_s
-        p_ref, v_ref, _ = profile.segment(p_from_m, p_to_m, t, params.move_s)
-        frame = kinematics.site_jacobian(model.kin, q, model.tool_site)  # shared with the IK
-        out = srmtp.step(model, params.ik, q, p_ref + v_ref / params.ik.k_pos, R_target, frame)
-        log = ReachLog(t0_s + t, p_ref, frame[0], q, jnp.min(out.sigma), out.ori_error)
-        return plant.step(x, out.qdot, params.dt_s), log
+        qdot, log = reach_step(model, params, plant.position(x).astype(dtype), p_from_m, p_to_m, k, t0_s)
+        return plant.step(x, qdot, params.dt_s), log
 
     return jax.lax.scan(body, plant_state, jnp.arange(steps, dtype=dtype))
 
@@ -288,6 +303,40 @@ def arm_episode(
     Returns the final ``q`` and a :class:`ReachLog` shaped (T + 2, steps, ...): row k < T is action k,
     row T the back-off, row T + 1 the pointing at the goal.
     """
+    p_from, p_to = episode_moves(params, states_rc, n_steps, goal_rc)
+    q, log, _ = moves(model, params, q_rad, p_from, p_to, steps, plant)
+    return q, log
+
+
+def moves(
+    model: srmtp.IKModel,
+    params: ReachParams,
+    q_rad: jax.Array,
+    p_from_m: jax.Array,
+    p_to_m: jax.Array,
+    steps: int,
+    plant: Plant = KINEMATIC,
+):
+    """``M`` profiled moves ``p_from -> p_to`` ((M, 3) m each), one action period (``steps`` control
+    steps, static) each, on one plant state from ``q_rad``: the final ``q``, the (M, steps) log and the
+    plant's :class:`~bcijax.sim.plant.PlantEvents`."""
+    period_s = steps * params.dt_s
+
+    def one(x, move_k):
+        i, a, b = move_k
+        return _move(model, params, plant, x, a, b, steps, i * period_s)
+
+    index = jnp.arange(p_from_m.shape[0], dtype=params.dt_s.dtype)
+    x0 = plant.init(jnp.asarray(q_rad, params.dt_s.dtype))
+    x, log = jax.lax.scan(one, x0, (index, p_from_m, p_to_m))
+    return plant.position(x).astype(params.dt_s.dtype), log, plant.events(x)
+
+
+def episode_moves(
+    params: ReachParams, states_rc: jax.Array, n_steps: jax.Array, goal_rc: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """The ``T + 2`` moves of :func:`arm_episode`: ``(p_from, p_to)``, (T+2, 3) m each (the actions,
+    the back-off, the pointing at the goal)."""
     states_rc = jnp.asarray(states_rc, jnp.int32)
     T = states_rc.shape[0] - 1
     n = jnp.clip(jnp.asarray(n_steps, jnp.int32), 0, T)
@@ -298,16 +347,7 @@ def arm_episode(
     goal = cell_target_m(params, jnp.asarray(goal_rc, jnp.int32))
     p_from = jnp.concatenate([targets[jnp.minimum(k, n)], last[None], back[None]])  # (T+2, 3)
     p_to = jnp.concatenate([targets[jnp.minimum(k + 1, n)], back[None], goal[None]])
-    period_s = steps * params.dt_s
-
-    def one(x, move_k):
-        i, a, b = move_k
-        return _move(model, params, plant, x, a, b, steps, i * period_s)
-
-    index = jnp.arange(T + 2, dtype=params.dt_s.dtype)
-    x0 = plant.init(jnp.asarray(q_rad, params.dt_s.dtype))
-    x, log = jax.lax.scan(one, x0, (index, p_from, p_to))
-    return plant.position(x), log
+    return p_from, p_to
 
 
 def check_episode(states_rc, n_steps, goal_rc, rows: int = 5, cols: int = 5):
