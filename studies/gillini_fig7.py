@@ -41,28 +41,62 @@ COLORS = {Mode.ROBOT: "tab:green", Mode.USER_2D: "tab:blue", Mode.USER_1D: "tab:
 CANDIDATES = gillini.FIG7_CANDIDATES
 
 
-def completed_run(seed: int, doc: Document):
+def logged_trial(config, plant: str):
+    """``trial(params, key) -> (result, log)`` of one logged run on ``plant`` ("kinematic", "mjx" in
+    the graph, "mujoco" host-stepped on MuJoCo C)."""
+    if plant == "kinematic":
+        return pick_place_trial.trial_fn(config)
+    import dataclasses
+
+    from bcijax.sim import host_physics, host_stepped, physics
+
+    def physics_config(params):
+        return physics.physics_config("jaco2", float(params.ik.dt_s))
+
+    if plant == "mjx":
+        from bcijax.sim.mjx_plant import mjx_plant
+
+        def run_mjx(params, key):
+            return pick_place_trial.trial_fn(
+                dataclasses.replace(config, plant=mjx_plant(physics_config(params)))
+            )(params, key)
+
+        return run_mjx
+
+    def run_mujoco(params, key):
+        sim = host_physics.BatchPhysics(physics_config(params), 1)
+        result, log = host_stepped.run_pick_place(config, params, jnp.asarray(key)[None], sim)
+        return jax.tree.map(lambda a: a[0], result), jax.tree.map(lambda a: a[0], log)
+
+    return run_mujoco
+
+
+def completed_run(seed: int, doc: Document, plant: str = "kinematic"):
     """(key index, completed, params, log) of the first successful trial among :data:`CANDIDATES`
     (tried one by one with the logging trial; the first candidate's log if none succeeds) of the
-    ``pick-place`` document ``doc`` with its cascade and the user's accuracy :data:`ACCURACY`."""
+    ``pick-place`` document ``doc`` with its cascade and the user's accuracy :data:`ACCURACY`, on
+    ``plant``; with physics, a run that lost the bottle or touched the table does not count."""
     config, params = pick_place_setup.from_document(doc, filter="cascade", log=True)
     params = params._replace(mi=params.mi._replace(accuracy=jnp.full_like(params.mi.accuracy, ACCURACY)))
     keys = jax.random.split(jax.random.PRNGKey(seed), CANDIDATES)
-    trial = pick_place_trial.trial_fn(config)
+    trial = logged_trial(config, plant)
+    first = None
     for index, key in enumerate(keys):
         result, log = trial(params, key)
-        if bool(result.completed) and not bool(result.safety_violated):
+        first = log if first is None else first
+        if bool(result.completed) and not bool(result.safety_violated) and not bool(result.object_lost):
             return index, True, params, log
-    return 0, False, params, trial(params, keys[0])[1]
+    return 0, False, params, first
 
 
 @register(
     "gillini-fig7",
     "end-effector path of one pick-and-place run coloured by control mode (seed Fig. 7)",
     kind="pick-place",
+    plants=("kinematic", "mujoco", "mjx"),
 )
-def run(trials: int, seed: int, out: Path, params: Document) -> str:
-    index, completed, params, log = completed_run(seed, params)
+def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinematic") -> str:
+    index, completed, params, log = completed_run(seed, params, plant)
     table = pick_place_trial.log_table(log)
     save_table(table, out, "fig7_log")
     p = np.asarray(log.p_ee_m)

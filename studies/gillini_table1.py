@@ -60,13 +60,55 @@ def user_accuracy(doc: Document) -> float:
     return float(str(np.asarray(doc.params.mi.accuracy)[()]))
 
 
+def judged(config, batch, keys, chunk: int, progress: str, plant: str = "kinematic"):
+    """Every trial of ``batch`` (one parameter set per key) run on ``plant`` and judged by
+    :func:`judge`: ``(summaries, margins)``. ``kinematic`` and ``mjx`` run in the graph
+    (:func:`~bcijax.sim.pick_place_trial.judged_trials`), ``mujoco`` host-stepped on MuJoCo C
+    (:func:`~bcijax.sim.host_stepped.judged_pick_place`)."""
+    n = int(keys.shape[0])
+    physics_config = None
+    if plant != "kinematic":
+        from bcijax.sim import physics
+
+        physics_config = physics.physics_config("jaco2", float(batch.ik.dt_s[0]))
+    if plant == "mujoco":
+        from bcijax.sim import host_physics, host_stepped
+
+        return host_stepped.judged_pick_place(
+            config,
+            batch,
+            keys,
+            judge(),
+            lambda m: host_physics.BatchPhysics(physics_config, m),
+            chunk_size=min(n, 250),
+            per_trial=True,
+            progress=progress,
+        )
+    if plant == "mjx":
+        import dataclasses
+
+        from bcijax.sim.mjx_plant import mjx_plant
+
+        config = dataclasses.replace(config, plant=mjx_plant(physics_config))
+    return pick_place_trial.judged_trials(
+        config,
+        batch,
+        keys,
+        judge(),
+        chunk_size=chunk,
+        progress=progress,
+        per_trial=True,
+        processes=arm_check.default_processes() if n >= 100 else 1,
+    )
+
+
 def trials_tables(
-    filter: str, trials: int, n_sweep: int, seed: int, doc: Document
+    filter: str, trials: int, n_sweep: int, seed: int, doc: Document, plant: str = "kinematic"
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per-trial rows of the main condition (``trials`` runs of the ``pick-place`` document ``doc``,
     keys from ``seed``) and of the accuracy sweep (``n_sweep`` runs per accuracy, the same keys from
     ``seed + 1`` at every accuracy), all in one batch with one accuracy per trial (one compilation per
-    filter)."""
+    filter), on ``plant`` (:func:`judged`)."""
     config, params = pick_place_setup.from_document(doc, filter=filter)
     accuracies = np.concatenate(
         [np.full(trials, user_accuracy(doc)), np.repeat(gillini.SWEEP_ACCURACIES, n_sweep)]
@@ -83,16 +125,7 @@ def trials_tables(
     batch = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
     batch = batch._replace(mi=batch.mi._replace(accuracy=jnp.asarray(accuracies, params.mi.accuracy.dtype)))
     chunk = trials if trials < 100 else min(CHUNK, n)
-    r, m = pick_place_trial.judged_trials(
-        config,
-        batch,
-        keys,
-        judge(),
-        chunk_size=chunk,
-        progress=f"{filter} trials",
-        per_trial=True,
-        processes=arm_check.default_processes() if n >= 100 else 1,
-    )
+    r, m = judged(config, batch, keys, chunk, f"{filter} trials", plant)
     table = pd.DataFrame({k: np.asarray(v) for k, v in r._asdict().items()})
     table = table.rename(columns={"safety_violated": "ik_reported_violation"})
     pair = m.distance_m.argmin(axis=1)
@@ -105,6 +138,7 @@ def trials_tables(
         (m.joint_rad < -TOLERANCE_RAD)
         | (m.velocity_rad_s < -TOLERANCE_RAD)
         | (m.penetration_m < -TOLERANCE_M)
+        | table.arm_contact  # physics plants: a simulated contact with the table
     )
     table.insert(
         0,
@@ -119,7 +153,7 @@ def trials_tables(
 def summarise(table: pd.DataFrame) -> dict:
     """Times of the successful runs and the failure rate with its causes, for one condition."""
     n = len(table)
-    ok = table.completed & ~table.safety_violated
+    ok = table.completed & ~table.safety_violated & ~table.object_lost
     times = table.loc[ok, "time_s"].to_numpy()
     t = mean_ci(times)
     failed = proportion_ci(int(n - len(times)), n)
@@ -136,6 +170,8 @@ def summarise(table: pd.DataFrame) -> dict:
         "timeouts": int((~table.completed & ~table.failed_grasp).sum()),
         "failed_grasps": int(table.failed_grasp.sum()),
         "safety_failures": int(table.safety_violated.sum()),
+        "arm_contacts": int(table.arm_contact.sum()),
+        "objects_lost": int(table.object_lost.sum()),
         "worst_penetration_m": float(max(0.0, -table.arm_penetration_m.min())),
         "worst_joint_violation_rad": float(max(0.0, -table.arm_joint_margin_rad.min())),
         "ik_reported_violations": int(table.ik_reported_violation.sum()),
@@ -149,11 +185,12 @@ def summarise(table: pd.DataFrame) -> dict:
     "closed-loop MI pick and place with and without the filter cascade, against seed 000 Table I",
     default_trials=gillini.TABLE1_TRIALS,
     kind="pick-place",
+    plants=("kinematic", "mujoco", "mjx"),
 )
-def run(trials: int, seed: int, out: Path, params: Document) -> str:
+def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinematic") -> str:
     n_sweep = trials if trials < 100 else trials // gillini.SWEEP_DIVISOR
     main_accuracy = user_accuracy(params)
-    tables = {f: trials_tables(f, trials, n_sweep, seed, params) for f in FILTERS}
+    tables = {f: trials_tables(f, trials, n_sweep, seed, params, plant) for f in FILTERS}
     per_trial = pd.concat([tables[f][0] for f in FILTERS])
     save_table(per_trial, out, "table1_trials")
     rows = []
@@ -179,11 +216,13 @@ def run(trials: int, seed: int, out: Path, params: Document) -> str:
         f"{f}: {ours.loc[f, 'time_mean_s']:.0f} +/- {ours.loc[f, 'time_std_s']:.0f} s, "
         f"failed {ours.loc[f, 'failure_rate']:.0%} ({ours.loc[f, 'timeouts']:.0f} over 120 s, "
         f"{ours.loc[f, 'failed_grasps']:.0f} failed grasps, {ours.loc[f, 'safety_failures']:.0f} unsafe by "
-        f"MuJoCo, worst {ours.loc[f, 'worst_penetration_m'] * 1e3:.1f} mm into the table) "
+        f"MuJoCo, worst {ours.loc[f, 'worst_penetration_m'] * 1e3:.1f} mm into the table"
+        + ("" if plant == "kinematic" else f", {ours.loc[f, 'objects_lost']:.0f} bottles lost")
+        + ") "
         f"(seed: {gillini.table1_row(f)['time_mean_s']:.0f} s, {gillini.table1_row(f)['failure_rate']:.0%})"
         for f in FILTERS
     ]
-    return f"{trials} runs per condition at accuracy {main_accuracy}; " + "; ".join(parts)
+    return f"{trials} runs per condition at accuracy {main_accuracy} ({plant} plant); " + "; ".join(parts)
 
 
 def _plot(per_trial: pd.DataFrame, sweep: pd.DataFrame, out: Path) -> None:

@@ -23,6 +23,7 @@ once per configuration and batch shape, serves every phase (an unbatched ``lax.c
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -45,21 +46,38 @@ def _pick_place_program(config: ppt.TrialConfig):
         ctrl, k_run = ppt.controller_init(config, params, key, params.q0_rad)
         return ctrl, jax.random.split(k_run, config.n_filter_steps)
 
-    def step(params, ctrl, q, obj, key, begin):
+    def step(params, ctrl, q, obj, key, begin, aux):
         q = q.astype(ctrl.minima.dtype)
 
-        def new_period(c):
-            return ppt.tick_begin(config, params, ppt.tick_end(config, params, c), q, key)[0]
+        def new_period(c, _):
+            return ppt.tick_begin(config, params, ppt.tick_end(config, params, c), q, key)
 
-        ctrl = jax.lax.cond(begin, new_period, lambda c: c, ctrl)
-        return ppt.control(config, params, ctrl, q, obj)
+        ctrl, aux = jax.lax.cond(begin, new_period, lambda c, a: (c, a), ctrl, aux)
+        ctrl, qdot, grip = ppt.control(config, params, ctrl, q, obj)
+        return ctrl, qdot, grip, aux
 
     def finish(params, ctrl, events, final_object):
         ctrl = ppt.tick_end(config, params, ctrl)
         return ppt.finish(config, params, ctrl, events, final_object)
 
-    vstep = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, None))
-    return jax.jit(jax.vmap(init)), jax.jit(vstep), jax.jit(jax.vmap(finish))
+    def log_row(ctrl, aux):  # the in-graph TrialLog row of the filter period that just ended
+        return ppt._log_row(ctrl, aux, ctrl.minima.dtype)
+
+    vstep = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, None, 0))
+    return (
+        jax.jit(jax.vmap(init)),
+        jax.jit(vstep),
+        jax.jit(jax.vmap(finish)),
+        jax.jit(jax.vmap(log_row)),
+    )
+
+
+def _aux_like(config: ppt.TrialConfig, params, ctrl, q, key):
+    """Zeros shaped like :func:`~bcijax.sim.pick_place_trial.tick_begin`'s aux for a batch."""
+    shape = jax.eval_shape(
+        jax.vmap(lambda p, c, qq, k: ppt.tick_begin(config, p, c, qq, k)[1]), params, ctrl, q, key
+    )
+    return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shape)
 
 
 def check_period(config: ppt.TrialConfig, params: ppt.TrialParams, plant) -> float:
@@ -88,15 +106,18 @@ def run_pick_place(
     plant,
     per_trial: bool = False,
     progress: str | None = None,
-) -> ppt.TrialResult:
+    joints: bool = False,
+):
     """Pick-and-place trials, one per PRNG key (``keys`` (n, 2)), host-stepped on ``plant`` (a
     :class:`~bcijax.sim.host_physics.BatchPhysics` or :class:`~bcijax.sim.host_physics.KinematicPhysics`
     of ``n`` simulations). ``config.plant`` is ignored (the plant is outside the graph). Returns the
     :class:`~bcijax.sim.pick_place_trial.TrialResult` of every trial (NumPy, leading axis n), the same
-    result as :func:`~bcijax.sim.pick_place_trial.run_trials` on the same plant in the graph.
+    result as :func:`~bcijax.sim.pick_place_trial.run_trials` on the same plant in the graph; with
+    ``joints``, also their :class:`~bcijax.sim.pick_place_trial.JointLog` (n, T_c, nv): the measured
+    joints at the start of every control step and the commanded velocities, as ``trial_joints`` logs;
+    with ``config.log``, instead their :class:`~bcijax.sim.pick_place_trial.TrialLog` (n, T, ...), the
+    in-graph trial's 16 Hz log.
     """
-    if config.log:
-        raise InvalidParameter("config.log", True, "host-stepped trials return summaries only")
     n = int(np.shape(keys)[0])
     if getattr(plant, "n", n) != n:
         raise InvalidParameter("plant", plant.n, f"must have one simulation per key ({n})")
@@ -104,7 +125,7 @@ def run_pick_place(
         params = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
     ppt.check_trial_params(config, params)
     dt = check_period(config, params, plant)
-    init, step, finish = _pick_place_program(config)
+    init, step, finish, log_row = _pick_place_program(config)
     ctrl, tick_keys = init(params, jnp.asarray(keys))
     tick_keys = np.asarray(tick_keys)
     dtype = np.dtype(ctrl.minima.dtype)
@@ -115,22 +136,70 @@ def run_pick_place(
         return plant.position().astype(dtype), None if pose is None else pose[0].astype(dtype)
 
     q, obj = observe()
+    n_c = config.n_filter_steps * config.control_per_filter
+    log_q = np.empty((n, n_c, q.shape[1]), dtype) if joints else None
+    log_qdot = np.empty_like(log_q) if joints else None
+    t, rows = 0, []
+    aux = _aux_like(config, params, ctrl, jnp.asarray(q), jnp.asarray(tick_keys[:, 0]))
     ticks = range(config.n_filter_steps)
     if progress:
         ticks = tqdm(ticks, desc=progress, unit="tick", leave=False)
     for i in ticks:
         key = tick_keys[:, i]
         for phase in range(config.control_per_filter):
-            ctrl, qdot, grip = step(params, ctrl, q, obj, key, phase == 0)
+            ctrl, qdot, grip, aux = step(params, ctrl, q, obj, key, phase == 0, aux)
+            qdot = np.asarray(qdot)
+            if joints:
+                log_q[:, t], log_qdot[:, t] = q, qdot
+            t += 1
             plant.grip(np.asarray(grip))
-            plant.step(np.asarray(qdot, np.float64), dt)
+            plant.step(qdot.astype(np.float64), dt)
             q, obj = observe()
+        if config.log:
+            rows.append(jax.tree.map(np.asarray, log_row(ctrl, aux)))
     pose = plant.object_pose()
     events = jax.tree.map(jnp.asarray, plant.events())
     result = finish(
         params, ctrl, events, None if pose is None else tuple(jnp.asarray(a, dtype) for a in pose)
     )
-    return jax.tree.map(np.asarray, result)
+    result = jax.tree.map(np.asarray, result)
+    if config.log:  # (n, T, ...) like the in-graph trial's log, per trial
+        return result, jax.tree.map(lambda *r: np.stack(r, axis=1), *rows)
+    return (result, ppt.JointLog(log_q, log_qdot)) if joints else result
+
+
+def judged_pick_place(
+    config: ppt.TrialConfig,
+    params: ppt.TrialParams,
+    keys: jax.Array,
+    check,
+    make_plant: Callable[[int], object],
+    chunk_size: int = 250,
+    per_trial: bool = False,
+    progress: str | None = None,
+):
+    """:func:`~bcijax.sim.pick_place_trial.judged_trials` host-stepped: :func:`run_pick_place` on
+    ``make_plant(m)`` (a plant of ``m`` simulations) ``chunk_size`` trials at a time, every trial's
+    joints judged by :func:`bcijax.sim.arm_check.judge` on ``check`` (MuJoCo C, whole arm) and dropped.
+    Returns the summaries and the margins (leading axis n, NumPy)."""
+    from bcijax.sim import arm_check
+
+    n = int(np.shape(keys)[0])
+    if not per_trial:
+        params = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
+    results, margins, plants = [], [], {}
+    for start in range(0, n, chunk_size):
+        index = np.arange(start, min(start + chunk_size, n))
+        part = jax.tree.map(lambda a, i=index: a[i], params)
+        if len(index) not in plants:
+            plants[len(index)] = make_plant(len(index))
+        result, log = run_pick_place(
+            config, part, keys[index], plants[len(index)], per_trial=True, progress=progress, joints=True
+        )
+        results.append(result)
+        margins.append(arm_check.judge(check, log.q_rad, log.qdot_rad_s))
+    cat = lambda *parts: np.concatenate(parts, axis=0)  # noqa: E731
+    return jax.tree.map(cat, *results), arm_check.Margins(*(cat(*f) for f in zip(*margins, strict=True)))
 
 
 @functools.lru_cache(maxsize=8)

@@ -17,8 +17,8 @@ compensation from the model::
 ``gravcomp``; tests/test_gravity.py checks it against Pinocchio's RNEA). The Jaco2's limits are its
 actuators' effort limits, which bound the whole torque (gravity compensation counted as actuator
 torque); the WAM's are the caps of libbarrett's joint controllers (``control_signal_limit``), which
-bound the controller's output, to which libbarrett's gravity compensation is added. MuJoCo evaluates the PD as a ``general`` actuator ``kp ctrl - kp q - kd
-qdot`` with ``ctrl = q_ref + kd/kp v_ref``.
+bound the controller's output, to which libbarrett's gravity compensation is added. MuJoCo evaluates
+the PD as a ``general`` actuator ``kp ctrl - kp q - kd qdot`` with ``ctrl = q_ref + kd/kp v_ref``.
 
 - **Jaco2** (scene ``jaco2_table``): Kinova's inner loop as a first-order response of time constant
   ``tau`` = :attr:`PhysicsConfig.inner_tau_s` (0.05 s) behind stiff joint servos

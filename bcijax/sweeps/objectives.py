@@ -13,10 +13,13 @@ same for every point. The sweep runner vmaps and jits it (:mod:`bcijax.sweeps.ru
 - ``errp-episode``: one online ErrP episode (seed 001, Algorithm 2) from a start to a goal drawn
   uniformly from the key (start != goal); metrics converged, success, wrong_goal, n_actions, p_max.
 - ``pick-place``: one closed-loop pick and place on the kinematic Jaco2 (:mod:`bcijax.sim.pick_place_trial`,
-  the IK's own safety report, not the MuJoCo judge); metrics failed (not completed, a failed grasp or a
-  set task violated), completed, time_s (completion time; NaN if not completed), time_capped_s (the
-  trial length where not completed: right-censored), failed_grasp, safety_violated, aborts, commands,
-  wrong_commands.
+  the IK's own safety report, not the MuJoCo judge); metrics failed (not completed, a failed grasp, a
+  set task violated, or with physics an arm contact or a lost bottle), completed, time_s (completion
+  time; NaN if not completed), time_capped_s (the trial length where not completed: right-censored),
+  failed_grasp, safety_violated, aborts, commands, wrong_commands, arm_contact, object_lost.
+  ``pick-place-mujoco`` is the same trial on MuJoCo C physics, host-stepped a chunk at a time
+  (:mod:`bcijax.sim.host_stepped`); ``pick-place-mjx`` on MJX physics in the graph
+  (:mod:`bcijax.sim.mjx_plant`).
 - ``ik-reach``: one closed-loop IK run (:func:`bcijax.ik.srmtp.rollout`, 250 steps) on the Jaco2 table
   scene from the pick-and-place start to a random target over or below the table (uniform in
   :data:`IK_TARGET_BOX_M`, random orientation); metrics final_error_m, min_joint_margin_rad,
@@ -49,6 +52,8 @@ class Objective(NamedTuple):
     kind: str  # the documents kind its params come from
     build: Callable[[documents.Document], Trial]
     fixed: tuple[str, ...] = ()  # leaves its protocol fixes at build time: a sweep may not vary them
+    batched: bool = False  # build() returns a function of a whole chunk (params (C, ...), keys (C, 2)),
+    # run as is (host-stepped physics), instead of a one-trial function the runner jits and vmaps
 
 
 def _filter_stats(base: documents.Document) -> Trial:
@@ -96,29 +101,65 @@ def _errp_episode(base: documents.Document) -> Trial:
     return trial
 
 
-def _pick_place(base: documents.Document) -> Trial:
-    from bcijax.sim import pick_place_setup, pick_place_trial
+def _pick_place_metrics(r, dt_s, n_filter_steps: int) -> dict:
+    """The pick-place metrics of a :class:`~bcijax.sim.pick_place_trial.TrialResult` (one or a batch)."""
+    ok = r.completed & ~r.failed_grasp & ~r.safety_violated & ~r.object_lost
+    return {
+        "failed": ~ok,
+        "completed": r.completed,
+        "time_s": jnp.where(r.completed, r.time_s, jnp.nan),
+        "time_capped_s": jnp.where(r.completed, r.time_s, dt_s * n_filter_steps),
+        "failed_grasp": r.failed_grasp,
+        "safety_violated": r.safety_violated,
+        "aborts": r.aborts,
+        "commands": r.commands,
+        "wrong_commands": r.wrong_commands,
+        "arm_contact": r.arm_contact,
+        "object_lost": r.object_lost,
+    }
 
-    config, _ = pick_place_setup.from_document(base)
 
-    def trial(params, key):
-        p = params
-        tp = pick_place_setup.trial_params_of(p, config.filter)
-        r, _ = pick_place_trial.trial(config, tp, key)
-        ok = r.completed & ~r.failed_grasp & ~r.safety_violated
-        return {
-            "failed": ~ok,
-            "completed": r.completed,
-            "time_s": jnp.where(r.completed, r.time_s, jnp.nan),
-            "time_capped_s": jnp.where(r.completed, r.time_s, p.mi.dt_s * config.n_filter_steps),
-            "failed_grasp": r.failed_grasp,
-            "safety_violated": r.safety_violated,
-            "aborts": r.aborts,
-            "commands": r.commands,
-            "wrong_commands": r.wrong_commands,
-        }
+def _pick_place_on(plant: str) -> Callable[[documents.Document], Trial]:
+    """The ``pick-place`` trial on ``plant``: "kinematic" or "mjx" (in the graph), "mujoco" (a chunk
+    host-stepped on MuJoCo C, :func:`bcijax.sim.host_stepped.run_pick_place`)."""
 
-    return trial
+    def build(base: documents.Document) -> Trial:
+        import dataclasses
+
+        from bcijax.sim import pick_place_setup, pick_place_trial
+
+        config, tp0 = pick_place_setup.from_document(base)
+        if plant != "kinematic":
+            from bcijax.sim import physics
+
+            physics_config = physics.physics_config("jaco2", float(tp0.ik.dt_s))
+        if plant == "mjx":
+            from bcijax.sim.mjx_plant import mjx_plant
+
+            config = dataclasses.replace(config, plant=mjx_plant(physics_config))
+        if plant == "mujoco":
+            from bcijax.sim import host_physics, host_stepped
+
+            plants = {}
+
+            def chunk(params, keys):
+                tp = jax.vmap(lambda p: pick_place_setup.trial_params_of(p, config.filter))(params)
+                n = int(keys.shape[0])
+                if n not in plants:
+                    plants[n] = host_physics.BatchPhysics(physics_config, n)
+                r = host_stepped.run_pick_place(config, tp, keys, plants[n], per_trial=True)
+                return _pick_place_metrics(r, np.asarray(params.mi.dt_s), config.n_filter_steps)
+
+            return chunk
+
+        def trial(params, key):
+            tp = pick_place_setup.trial_params_of(params, config.filter)
+            r, _ = pick_place_trial.trial(config, tp, key)
+            return _pick_place_metrics(r, params.mi.dt_s, config.n_filter_steps)
+
+        return trial
+
+    return build
 
 
 @functools.lru_cache(maxsize=4)
@@ -177,8 +218,23 @@ OBJECTIVES: dict[str, Objective] = {
             "pick-place",
             "one closed-loop MI pick and place (kinematic Jaco2)",
             "pick-place",
-            _pick_place,
+            _pick_place_on("kinematic"),
             fixed=("mi.dt_s", "ik.dt_s"),  # the trial's periods: config.control_per_filter, n_filter_steps
+        ),
+        Objective(
+            "pick-place-mujoco",
+            "pick-place with MuJoCo C physics, host-stepped (the chunk is one batch of simulations)",
+            "pick-place",
+            _pick_place_on("mujoco"),
+            fixed=("mi.dt_s", "ik.dt_s"),  # also the physics scene's timestep
+            batched=True,
+        ),
+        Objective(
+            "pick-place-mjx",
+            "pick-place with MJX physics in the graph (GPU; slow on a CPU)",
+            "pick-place",
+            _pick_place_on("mjx"),
+            fixed=("mi.dt_s", "ik.dt_s"),
         ),
         Objective(
             "ik-reach", "one closed-loop IK run to a random target over or below the table", "ik", _ik_reach

@@ -66,8 +66,9 @@ def _compiled(objective: str, base_json: str) -> Callable:
     """``jit(vmap(trial))`` of an objective for one base config, kept per process (a worker compiles
     once per chunk shape)."""
     base = documents.from_mapping(json.loads(base_json), "<base>")
-    trial = objectives.get(objective).build(base)
-    return jax.jit(jax.vmap(trial))
+    obj = objectives.get(objective)
+    trial = obj.build(base)
+    return trial if obj.batched else jax.jit(jax.vmap(trial))
 
 
 @jax.jit
