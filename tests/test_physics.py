@@ -14,9 +14,9 @@ independent of the code under test.
   step response, the velocity clip, the timestep against a finer one; the WAM's PD ramp-tracking error
   against its closed form (500 Hz) and a scalar servo model (100 Hz).
 - Grasp: a weld carries the bottle at a constant relative pose, slips above ``hold_force_n`` (the bottle
-  falls back to the table), and opens with the gripper. Two xfails (strict) record bugs reported to
-  the physics owner: a bottle released after a still hold stays asleep in the air; a held bottle
-  pressed into the table never slips (the slip force is the object's total constraint force).
+  falls back to the table), and opens with the gripper; a bottle released after a still hold falls
+  (it slept while held: the plants wake it); a held bottle pressed into the table slips (the slip
+  force is the weld's own, checked against its constraint rows computed apart).
 - Contacts: the hand on the table counts when the geometry says it touches; a hold counts nothing; the
   WAM pointer on the board counts as a touch, not a contact.
 - Runner: on ``KinematicPhysics`` it reproduces the in-graph kinematic trial; on ``BatchPhysics`` the
@@ -552,12 +552,6 @@ def test_grasp_weld_carries_the_bottle_and_releases_it(grasp_q):
     assert not bp.events().slipped[0] and bp.events().contact_periods[0] == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="with sleep on (the default) the bottle, asleep while held still, stays asleep in the air "
-    "when the weld opens: nothing wakes its tree (reported to the physics owner, issue 14)",
-)
 def test_grasp_releases_a_bottle_held_still(grasp_q):
     """Lift the bottle 2 cm, hold still for 1 s, open: it falls back to the table. (With sleep off,
     the same schedule drops it: the premise, checked first.)"""
@@ -606,13 +600,6 @@ def _weld_force(bp, i=0):
     return float(np.linalg.norm(d.efc_force[rows[:3]]))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="grip_update's force is the total constraint force on the object (qfrc_constraint: weld plus "
-    "table contact, m|a - g| for a free body), not the weld's: a held bottle pressed into the table "
-    "never slips (reported to the physics owner, issue 14)",
-)
 def test_grasp_slips_when_pressed_into_the_table(grasp_q):
     """The weld's own force (its constraint rows, computed apart) exceeds hold_force_n = 5 N when the
     held bottle is pushed down onto the table (2 cm/s); the module docstring: "broken when the weld's

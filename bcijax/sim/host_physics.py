@@ -80,9 +80,10 @@ class BatchPhysics:
         if lay.weld < 0:
             return
         xpos, xquat = self.batch.bind("xpos"), self.batch.bind("xquat")
-        force = np.linalg.norm(
-            self.batch.bind("qfrc_constraint")[:, lay.object_dof : lay.object_dof + 3], axis=1
-        )
+        sensors = self.batch.bind("sensordata")
+        a = lay.object_contact_force
+        constraint = self.batch.bind("qfrc_constraint")[:, lay.object_dof : lay.object_dof + 3]
+        force = physics.weld_force(np, constraint, sensors[:, a : a + 3])
         p_obj, q_obj = self.object_pose()
         self.grip_state = physics.grip_update(
             np,
@@ -109,6 +110,8 @@ class BatchPhysics:
             w = self.layout.weld
             self._eq_active[:, w] = self.grip_state.welded
             self._eq_data[:, w, 3:10] = self.grip_state.relpose
+            released = self.grip_state.released
+            self._qvel[released, self.layout.object_dof + 2] -= physics.WAKE_SPEED_M_S
         self.batch.step(nstep=self.config.substeps)
         found = self.batch.bind("sensordata")[:, self.layout.contact_sensors] > 0
         self.contact_periods += np.any(found & ~self.layout.touch, axis=1)

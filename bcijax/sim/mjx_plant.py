@@ -38,14 +38,16 @@ class MjxState(NamedTuple):
 
 @functools.lru_cache(maxsize=8)
 def _device_model(config: physics.PhysicsConfig) -> mjx.Model:
-    model, _ = physics.scene(config)
+    model, _ = physics.scene(config, for_mjx=True)
     return mjx.put_model(model)
 
 
-def _object_force(layout: physics.SceneLayout, data: mjx.Data) -> jax.Array:
-    if layout.object_dof < 0:
-        return jnp.zeros((), data.qpos.dtype)
-    return jnp.linalg.norm(data.qfrc_constraint[layout.object_dof : layout.object_dof + 3])
+def _weld_force(data: mjx.Data) -> jax.Array:
+    """|weld force| on the object (N): the weld's translational constraint rows (the scene's only
+    equality, whose rows come first; anchored at the object's origin, so the rows' force is the force
+    on the object, world frame). MuJoCo C computes the same from the constraint and contact forces
+    (:func:`bcijax.sim.physics.weld_force`)."""
+    return jnp.linalg.norm(data._impl.efc_force[:3])
 
 
 @functools.lru_cache(maxsize=8)
@@ -54,7 +56,7 @@ def mjx_plant(config: physics.PhysicsConfig) -> Plant:
 
     ``step``'s ``dt`` must be ``config.control_dt_s`` (the scene's timestep is fixed at build time).
     """
-    model, layout = physics.scene(config)
+    model, layout = physics.scene(config, for_mjx=True)
     mx = _device_model(config)
     qpos0 = np.asarray(model.qpos0)
     weld = layout.weld
@@ -87,7 +89,7 @@ def mjx_plant(config: physics.PhysicsConfig) -> Plant:
             data.xquat[layout.hand_body],
             p_obj,
             q_obj,
-            _object_force(layout, data),
+            _weld_force(data),
         )
         return state._replace(grip=new)
 
@@ -101,7 +103,9 @@ def mjx_plant(config: physics.PhysicsConfig) -> Plant:
             eq_data = mx.eq_data.at[weld, 3:10].set(state.grip.relpose)
             m = mx.replace(eq_data=eq_data)
             eq_active = data.eq_active.at[weld].set(state.grip.welded)
-            data = data.replace(eq_active=eq_active)
+            wake = jnp.where(state.grip.released, physics.WAKE_SPEED_M_S, 0.0)  # as BatchPhysics
+            qvel = data.qvel.at[layout.object_dof + 2].add(-wake)
+            data = data.replace(eq_active=eq_active, qvel=qvel)
         data = data.replace(ctrl=ctrl)
         data = jax.lax.fori_loop(0, config.substeps, lambda _, d: mjx.step(m, d), data)
         found = data.sensordata[layout.contact_sensors] > 0

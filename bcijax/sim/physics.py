@@ -132,6 +132,8 @@ class SceneLayout(NamedTuple):
     contact_sensors: np.ndarray  # (S,) int, sensordata address of each (obstacle, arm geom) "found" count
     contact_names: tuple[str, ...]  # "arm geom|obstacle" per sensor
     touch: np.ndarray  # (S,) bool, contact that is the task (pointer on the board), not a failure
+    object_contact_force: int = -1  # sensordata address of the net contact force on the object (3,),
+    # world frame, minus sign (MuJoCo C scenes only: MJX has no net-force contact sensor), -1: none
 
 
 def _arm_geoms(m: mujoco.MjModel) -> list[int]:
@@ -155,11 +157,11 @@ def _arm_geoms(m: mujoco.MjModel) -> list[int]:
 
 
 @functools.lru_cache(maxsize=8)
-def _compiled(config: PhysicsConfig) -> tuple[mujoco.MjModel, SceneLayout]:
+def _compiled(config: PhysicsConfig, for_mjx: bool = False) -> tuple[mujoco.MjModel, SceneLayout]:
     spec = mujoco.MjSpec.from_file(str(model_path(SCENES[config.arm])))
     spec.option.timestep = config.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    if config.sleep:
+    if config.sleep and not for_mjx:
         spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
     joints = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_HINGE]
     if len(joints) != 7 or len(spec.actuators) != 7:
@@ -228,6 +230,10 @@ def _compiled(config: PhysicsConfig) -> tuple[mujoco.MjModel, SceneLayout]:
             sensor.reftype, sensor.refname = mujoco.mjtObj.mjOBJ_GEOM, geom
             sensor.intprm = np.array([1, 0, 1] + [0] * (len(sensor.intprm) - 3))  # data="found"
             names.append(f"{geom}|{obstacle}")
+    if has_object and not for_mjx:  # the contacts' share of the constraint force on the object
+        sensor = spec.add_sensor(name="object_contact_force", type=mujoco.mjtSensor.mjSENS_CONTACT)
+        sensor.objtype, sensor.objname = mujoco.mjtObj.mjOBJ_GEOM, "bottle"
+        sensor.intprm = np.array([2, 3, 1] + [0] * (len(sensor.intprm) - 3))  # data="force" reduce="netforce"
     model = spec.compile()
     sensors = np.array(
         [
@@ -252,16 +258,23 @@ def _compiled(config: PhysicsConfig) -> tuple[mujoco.MjModel, SceneLayout]:
             contact_sensors=sensors,
             contact_names=tuple(names),
             touch=touch,
+            object_contact_force=-1
+            if for_mjx
+            else int(
+                model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "object_contact_force")]
+            ),
         )
     else:
         layout = SceneLayout(7, -1, -1, -1, -1, -1, sensors, tuple(names), touch)
     return model, layout
 
 
-def scene(config: PhysicsConfig) -> tuple[mujoco.MjModel, SceneLayout]:
+def scene(config: PhysicsConfig, for_mjx: bool = False) -> tuple[mujoco.MjModel, SceneLayout]:
     """The compiled physics scene of ``config`` and its :class:`SceneLayout` (cached: do not modify
-    the model; copy it first)."""
-    return _compiled(config)
+    the model; copy it first). ``for_mjx``: the same scene without what MJX lacks (sleeping bodies,
+    which change nothing but speed; the net contact force sensor, :attr:`SceneLayout.object_contact_force`).
+    """
+    return _compiled(config, for_mjx)
 
 
 def initial_state(config: PhysicsConfig, q0_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -347,6 +360,7 @@ class GripState(NamedTuple):
     welded: object  # (...,) bool, the weld holds the object
     slipped: object  # (...,) bool, the object slipped out of the hand (latched)
     relpose: object  # (..., 7) the weld's relative pose: object position in the hand frame, quaternion
+    released: object  # (...,) bool, the weld opened in this period (the plant wakes the object)
 
 
 def grip_init(xp, shape=()) -> GripState:
@@ -354,6 +368,7 @@ def grip_init(xp, shape=()) -> GripState:
         xp.zeros(shape, bool),
         xp.zeros(shape, bool),
         xp.zeros((*shape, 7)) + xp.asarray([0, 0, 0, 1, 0, 0, 0.0]),
+        xp.zeros(shape, bool),
     )
 
 
@@ -362,10 +377,11 @@ def grip_update(
 ):
     """The weld after one control period (array module ``xp``; any leading batch axes).
 
-    A held object whose weld force ``force_n`` (the norm of the constraint force on the object, N)
-    exceeds ``hold_force_n`` slips: the weld opens and ``slipped`` latches (no re-grasp). A gripper that
-    closes (``closed`` and not welded) welds the object at the current relative pose, ``relpose =
-    (R_hand^T (p_obj - p_hand), conj(q_hand) q_obj)``; an open gripper releases it.
+    A held object whose weld force ``force_n`` (the norm of the weld's force on the object, N; the
+    plants compute it, :func:`weld_force`) exceeds ``hold_force_n`` slips: the weld opens and
+    ``slipped`` latches (no re-grasp). A gripper that closes (``closed`` and not welded) welds the
+    object at the current relative pose, ``relpose = (R_hand^T (p_obj - p_hand), conj(q_hand)
+    q_obj)``; an open gripper releases it.
     """
     slip = state.welded & (force_n > config.hold_force_n)
     slipped = state.slipped | slip
@@ -373,4 +389,17 @@ def grip_update(
     rel_p = quat_rotate(xp, quat_conj(xp, quat_hand), p_obj - p_hand)
     rel_q = quat_mul(xp, quat_conj(xp, quat_hand), quat_obj)
     relpose = xp.where(new[..., None], xp.concatenate([rel_p, rel_q], axis=-1), state.relpose)
-    return GripState(closed & ~slipped, slipped, relpose)
+    welded = closed & ~slipped
+    return GripState(welded, slipped, relpose, state.welded & ~welded)
+
+
+#: m/s, the downward speed a released object gets, so that MuJoCo's sleeping wakes it (a body that
+#: slept while held would otherwise stay in the air: nothing else wakes it when the weld opens)
+WAKE_SPEED_M_S = 1e-3
+
+
+def weld_force(xp, qfrc_constraint_lin, contact_force_sensor):
+    """|weld force| on the object (N), MuJoCo C: the constraint force on its translational dofs
+    ``qfrc_constraint_lin`` (..., 3) (the weld, anchored at the object's origin, and its contacts) less
+    its contacts' net force (the net-force sensor reads minus that force)."""
+    return xp.linalg.norm(qfrc_constraint_lin + contact_force_sensor, axis=-1)
