@@ -99,6 +99,11 @@ def _run_one(
     study = studies.get(name)
     if plant is not None and plant not in study.plants:
         raise InvalidParameter("--plant", plant, f"study {name!r} runs on {', '.join(study.plants)}")
+    if plant == "mjx":  # MJX dominates such a run: its XLA:CPU flags (docs/physics.md), before JAX starts
+        from bcijax.batch import mjx_cpu_flags
+
+        if not mjx_cpu_flags():
+            print(f"[{name}] note: JAX had already started: MJX runs without its CPU flags", flush=True)
     n = study.default_trials if trials is None else trials
     doc = study.defaults() if params is None else documents.load(params, kind=study.kind)
     start = time.perf_counter()

@@ -136,7 +136,8 @@ class KinematicPhysics:
         return self.q.copy()
 
     def object_pose(self):
-        return None
+        """NaN: no physical object (so that the host step compiles as for a physics plant)."""
+        return np.full((self.n, 3), np.nan), np.full((self.n, 4), np.nan)
 
     def grip(self, closed: np.ndarray) -> None:
         pass

@@ -310,13 +310,15 @@ def tick_begin(config: TrialConfig, params: TrialParams, ctrl: Controller, q: ja
 
 def control(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, object_m=None):
     """One control period: the mode machine and the IK at the measured joints ``q`` (and, from a
-    physics plant, the measured object position ``object_m`` (3,) m). Returns ``(controller, qdot,
-    grip)``: the joint-velocity command (nv,) rad/s and the gripper command (() bool, closed)."""
+    physics plant, the measured object position ``object_m`` (3,) m; NaN or None: none). Returns
+    ``(controller, qdot, grip)``: the joint-velocity command (nv,) rad/s and the gripper command (()
+    bool, closed)."""
     model = config.ik
     dt_c = params.mi.dt_s / config.control_per_filter
     policy = ctrl.policy
-    if object_m is not None:  # the physical object, not the machine's idea of it
-        policy = policy._replace(object_m=jnp.asarray(object_m, policy.object_m.dtype))
+    if object_m is not None:  # the physical object (NaN: the plant has none), not the machine's idea of it
+        measured = jnp.asarray(object_m, policy.object_m.dtype)
+        policy = policy._replace(object_m=jnp.where(jnp.isnan(measured), policy.object_m, measured))
     frame = kinematics.site_jacobian(model.kin, q, model.tool_site)  # shared by the machine and the IK
     p_ee, R_ee, _ = frame
     # a command decided in one mode is not applied after the machine has left that mode
