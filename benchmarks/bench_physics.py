@@ -737,8 +737,10 @@ def main() -> None:
     import jax  # noqa: F401 - after the worker branch: the parent runs with the environment's XLA_FLAGS
     import numpy as np
 
+    # every module of the run imported now, at one version: other engineers may edit them meanwhile,
+    # and a module imported half an hour later would not match the ones imported before it
     from bcijax import documents
-    from bcijax.sim import physics, wam_reach
+    from bcijax.sim import host_physics, host_stepped, physics, pick_place_trial, wam_reach  # noqa: F401
     from bcijax.sim import pick_place_setup as setup
 
     config, params = setup.from_document(documents.defaults("pick-place"), "cascade", False)
@@ -747,6 +749,7 @@ def main() -> None:
         "jaco2": np.asarray(params.q0_rad, float),
         "wam": np.asarray(wam_reach.start_configuration(), float),
     }
+    commit = git_commit()
     step_rows: list[dict] = []
     if "c" in args.only:
         for arm in ARMS:
@@ -759,25 +762,28 @@ def main() -> None:
             print(f"MJX on CPU, {arm} (subprocesses)", flush=True)
             step_rows += mjx_rows(arm, q0[arm], dt, args.batches, args)
     step_rows.sort(key=lambda r: (ARMS.index(r["arm"]), r["batch"]))
-    pick, notes, size = [], [], ""
-    if "pick" in args.only:
-        print("pick-and-place", flush=True)
-        pick, notes, size = pick_place_rows(args)
-    load1 = os.getloadavg()
+    tables = {}
+    load_steps = os.getloadavg()
+
+    def save(pick=(), notes=(), loads=()):
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+            for name, (head, body) in tables.items():
+                write_csv(args.out / f"{name}.csv", head, body)
+            raw = {"steps": step_rows, "pick_place": list(pick), "notes": list(notes), "load": list(loads)}
+            (args.out / "raw.json").write_text(json.dumps(raw, indent=2, default=str))
 
     print(f"\n## bench_physics: {cpu_model()}, {len(os.sched_getaffinity(0))} cores")
-    print(
-        f"load average {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} (1 / 5 / 15 min) before, "
-        f"{load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after; "
-        f"{time.perf_counter() - started:.0f} s in all"
-    )
-    print(f"{describe()}; {json.dumps(versions())}; commit {git_commit()}")
+    print(f"{describe()}; {json.dumps(versions())}; commit {commit} (at the start)")
     print(
         f"parent XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}; "
         f"MJX rows 'XLA flags appended': +{MJX_CPU_FLAGS!r}"
     )
-    tables = {}
-    if step_rows:
+    if step_rows:  # printed (and saved) before the pick-and-place part: a failure there keeps them
+        print(
+            f"load average {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} (1 / 5 / 15 min) before, "
+            f"{load_steps[0]:.2f} / {load_steps[1]:.2f} / {load_steps[2]:.2f} after the step rates"
+        )
         for arm in ARMS:
             pc = physics.physics_config(arm, dt)
             print(
@@ -787,10 +793,19 @@ def main() -> None:
             )
         tables["steps"] = steps_table(step_rows)
         print("\n### Physics steps per second (simulations x steps / s; K steps per timed call)\n")
-        print(markdown(*tables["steps"]))
-    if pick:
+        print(markdown(*tables["steps"]), flush=True)
+        save(loads=[load0, load_steps])
+    if "pick" in args.only:
+        print("\npick-and-place", flush=True)
+        load_pick = os.getloadavg()
+        pick, notes, size = pick_place_rows(args)
+        load1 = os.getloadavg()
         tables["pick_place"] = pick_table(pick)
         print(f"\n### Pick-and-place with physics: {size} trials, cascade filter\n")
+        print(
+            f"load average {load_pick[0]:.2f} / {load_pick[1]:.2f} / {load_pick[2]:.2f} (1 / 5 / 15 min) "
+            f"before, {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} after\n"
+        )
         print(markdown(*tables["pick_place"]))
         print()
         for note in notes:
@@ -807,13 +822,10 @@ def main() -> None:
         print(f"- target 2: batched {ratio:.1f}x faster per trial than one at a time (>= 10x: {verdict})")
         if args.quick or args.filter_steps:
             print("- (reduced sizes: the targets are for 1,000 trials of 120 s)")
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        for name, (head, body) in tables.items():
-            write_csv(args.out / f"{name}.csv", head, body)
-        raw = {"steps": step_rows, "pick_place": pick, "notes": notes, "load": [load0, load1]}
-        (args.out / "raw.json").write_text(json.dumps(raw, indent=2, default=str))
-        print(f"\nwritten to {args.out}")
+        save(pick, notes, [load0, load_steps, load_pick, load1])
+    print(
+        f"\n{time.perf_counter() - started:.0f} s in all" + (f"; written to {args.out}" if args.out else "")
+    )
 
 
 if __name__ == "__main__":
