@@ -267,3 +267,35 @@ def use_cpu_cores(n: int | None = None) -> int:
         except RuntimeError:  # the backend has started: keep its devices
             pass
     return jax.local_device_count()
+
+
+#: XLA:CPU flags that make MJX on a CPU 6x (batch 1) to 100x (batch 256-1,024) faster with the pinned
+#: jax 0.10.2 and mujoco-mjx 3.17, and the rest of bcijax (filters, ErrP, the IK's SVD path) slower:
+#: opt-in, through :func:`mjx_cpu_flags` (measurements: ``docs/physics.md``, ``bench_xla_flags.py``).
+MJX_CPU_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_cpu_experimental_ynn_fusion_type=")
+
+
+def mjx_cpu_flags() -> bool:
+    """Append :data:`MJX_CPU_FLAGS` to ``XLA_FLAGS`` for this process, for a process whose time goes to
+    MJX on the CPU; returns False when it came too late to change anything.
+
+    XLA reads ``XLA_FLAGS`` once, when JAX starts its backend: call it before JAX first runs anything
+    (importing jax and bcijax is fine). Afterwards it changes nothing and returns False. A flag that
+    ``XLA_FLAGS`` already sets, to any value, is left as it is. The flags apply to every computation of
+    the process, and slow the MI filters about 5x and the ErrP pools about 1.4x (``docs/physics.md``),
+    so the command line and the library never call it on their own.
+    """
+    try:
+        from jax._src import xla_bridge
+
+        started = xla_bridge.backends_are_initialized()
+    except (ImportError, AttributeError):  # another JAX: assume not started
+        started = False
+    if started:
+        return False
+    current = os.environ.get("XLA_FLAGS", "").split()
+    names = {flag.split("=", 1)[0] for flag in current}
+    missing = [flag for flag in MJX_CPU_FLAGS if flag.split("=", 1)[0] not in names]
+    if missing:
+        os.environ["XLA_FLAGS"] = " ".join([*current, *missing])
+    return True
