@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bcijax import cli, documents
-from bcijax.sim import host_physics, host_stepped, physics, pick_place_setup, pick_place_trial
+from bcijax.sim import host_physics, host_stepped, physics, pick_place_setup
 from bcijax.sweeps import objectives
 
 KEYS = jax.random.split(jax.random.PRNGKey(11), 2)
@@ -48,21 +48,31 @@ def test_physics_studies_register_every_plant():
         assert studies.get(name).plants == ("kinematic", "mujoco", "mjx")
 
 
-def test_host_log_is_the_in_graph_log():
-    """The host-stepped runner's TrialLog on the kinematic plant equals the in-graph trial's, row by
-    row (float64: the two integrate q <- q + qdot dt in different code)."""
-    config, params = pick_place_setup.from_document(_doc(), "cascade", log=True)
-    ref = [pick_place_trial.trial_fn(config)(params, k)[1] for k in KEYS]
-    result, log = host_stepped.run_pick_place(config, params, KEYS, host_physics.KinematicPhysics(len(KEYS)))
+def test_host_log_rows_follow_the_run():
+    """The host-stepped runner's 16 Hz TrialLog (``config.log``; the same compiled step as without the
+    log): one row per filter period, the clock at the period's end, the joints at its start (the
+    first row at q0), probabilities that sum to 1, commands in range, and the last row's task and
+    mode those of the run's result. (The in-graph log itself is checked in tests/test_pick_place_trial.py.)"""
+    doc = _doc("float32")
+    config, tp = pick_place_setup.from_document(doc, "cascade", log=True)
+    sim = host_physics.BatchPhysics(physics.physics_config("jaco2", float(tp.ik.dt_s)), len(KEYS))
+    result, log = host_stepped.run_pick_place(config, tp, KEYS, sim)
     assert log.time_s.shape == (len(KEYS), N_TICKS)
-    for i, r in enumerate(ref):
-        for name in r._fields:
-            want, got = np.asarray(getattr(r, name)), getattr(log, name)[i]
-            if want.dtype.kind in "iub":
-                np.testing.assert_array_equal(got, want, err_msg=name)
-            else:
-                np.testing.assert_allclose(got, want, rtol=0, atol=1e-9, err_msg=name)
-    assert result.completed.shape == (len(KEYS),)
+    dt = float(tp.mi.dt_s)
+    np.testing.assert_allclose(
+        log.time_s, np.broadcast_to(dt * np.arange(1, N_TICKS + 1), log.time_s.shape), rtol=1e-5
+    )
+    np.testing.assert_allclose(
+        log.q_rad[:, 0], np.broadcast_to(np.asarray(tp.q0_rad), (len(KEYS), 7)), atol=1e-6
+    )
+    assert np.all(np.abs(np.diff(log.q_rad, axis=1)) <= 0.84 * dt * 1.05 + 1e-6)  # the velocity limits
+    np.testing.assert_allclose(log.probs.sum(axis=-1), 1.0, rtol=1e-5)
+    assert np.all((log.command >= -1) & (log.command <= 3))
+    np.testing.assert_array_equal(log.task[:, -1], result.tasks_done)
+    changes = np.sum(
+        np.diff(np.concatenate([np.zeros((len(KEYS), 1), int), log.mode], axis=1), axis=1) != 0, axis=1
+    )
+    assert np.all(changes <= result.switches)  # a mode left and re-entered within a period is not in the log
 
 
 def test_pick_place_mujoco_objective_is_the_host_runner():

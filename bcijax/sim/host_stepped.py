@@ -22,6 +22,7 @@ once per configuration and batch shape, serves every phase (an unbatched ``lax.c
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 
@@ -125,7 +126,8 @@ def run_pick_place(
         params = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
     ppt.check_trial_params(config, params)
     dt = check_period(config, params, plant)
-    init, step, finish, log_row = _pick_place_program(config)
+    # the step does not depend on config.log (the log rows are a separate function): one compilation
+    init, step, finish, log_row = _pick_place_program(dataclasses.replace(config, log=False))
     ctrl, tick_keys = init(params, jnp.asarray(keys))
     tick_keys = np.asarray(tick_keys)
     dtype = np.dtype(ctrl.minima.dtype)
