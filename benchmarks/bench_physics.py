@@ -19,13 +19,15 @@ the scene enables sleeping; MJX steps it anyway). Steps/s = simulations x steps 
   persistent=True).step(nstep=K)``;
 - ``C rollout, all cores``: ``mujoco.rollout.rollout`` from the same state, one ``MjData`` per core, a
   persistent thread pool (it records every step's state: the copy is part of its cost);
-- ``MJX CPU``: ``jit`` of a ``lax.scan`` of K ``mjx.step`` over a ``vmap``-ed batch, from the C state
-  (``mjx.put_data``); the compilation (``lower().compile()``) is reported apart. Each MJX measurement runs
-  in a subprocess of its own with :data:`MJX_CPU_FLAGS` appended to ``XLA_FLAGS`` (XLA reads it once, at
-  start-up; ``benchmarks/bench_xla_flags.py`` measures them), and at batch 1 also with the environment's
-  flags as found ("default flags"). A subprocess that runs past its timeout (``--mjx-timeout-s``; for
-  batches from 4,096 ``--big-timeout-s``) is killed and reported as a hang, with the stage it was in. At
-  batch 1 the MJX state after K steps is compared with MuJoCo C's (float64) from the same state.
+- ``MJX CPU``: ``jit`` of a ``lax.scan`` of K ``mjx.step`` over a ``vmap``-ed batch of
+  ``physics.scene(config, for_mjx=True)`` (the scene less what MJX lacks: sleeping, the net contact
+  force sensor), from its C state (``mjx.put_data``); the compilation (``lower().compile()``) is
+  reported apart. Each MJX measurement runs in a subprocess of its own with :data:`MJX_CPU_FLAGS`
+  appended to ``XLA_FLAGS`` (XLA reads it once, at start-up; ``benchmarks/bench_xla_flags.py``
+  measures them), and at batch 1 also with the environment's flags as found ("default flags"). A
+  subprocess that runs past its timeout (``--mjx-timeout-s``; for batches from 4,096
+  ``--big-timeout-s``) is killed and reported as a hang, with the stage it was in. At batch 1 the MJX
+  state after K steps is compared with MuJoCo C's (float64) from the same state.
 
 **Pick-and-place with physics** (the ``pick-place`` document's defaults, cascade filter, ``--trials``
 PRNG keys ``split(PRNGKey(0), n)``):
@@ -103,7 +105,7 @@ def mjx_steps(batch: int) -> int:
     return 100 if batch == 1 else max(2, 1024 // batch)
 
 
-def held_data(config, q0):
+def held_data(config, q0, for_mjx: bool = False):
     """A MuJoCo C ``MjData`` of ``config``'s scene with the arm at ``q0`` at rest, its drives holding it
     (the controls of a zero velocity command from ``drive_init(q0)``: the servos' reference, ctrl = q0),
     after ``mj_forward``."""
@@ -112,7 +114,7 @@ def held_data(config, q0):
 
     from bcijax.sim import physics
 
-    model, _ = physics.scene(config)
+    model, _ = physics.scene(config, for_mjx=for_mjx)
     data = mujoco.MjData(model)
     qpos, qvel = physics.initial_state(config, q0)
     data.qpos[:], data.qvel[:] = qpos, qvel
@@ -136,8 +138,8 @@ def worker_mjx(arm: str, batch: int, steps: int, q0: list, dt: float, repeats: i
 
     emit("INFO", versions=versions(), xla_flags=os.environ.get("XLA_FLAGS", ""), devices=str(jax.devices()))
     config = physics.physics_config(arm, dt)
-    model, _ = physics.scene(config)
-    data = held_data(config, q0)
+    model, _ = physics.scene(config, for_mjx=True)  # the scene less what MJX lacks (sleep, netforce)
+    data = held_data(config, q0, for_mjx=True)
     mx = mjx.put_model(model)
     dx = mjx.put_data(model, data)
     batched = jax.device_put(
@@ -175,7 +177,7 @@ def worker_mjx(arm: str, batch: int, steps: int, q0: list, dt: float, repeats: i
         "dtype": str(out.qpos.dtype),
     }
     if batch == 1:
-        ref = held_data(config, q0)
+        ref = held_data(config, q0, for_mjx=True)
         for _ in range(steps):
             mujoco.mj_step(model, ref)
         row["max_abs_dqpos_vs_c"] = float(np.max(np.abs(np.asarray(out.qpos[0], float) - ref.qpos)))
@@ -706,6 +708,7 @@ def main() -> None:
     parser.add_argument("--serial", type=int, default=3, help="timed trials one at a time (n = 1)")
     parser.add_argument("--chunk", type=int, default=500, help="kinematic in-graph chunk size")
     parser.add_argument("--filter-steps", type=int, help="trial length in filter steps (default: 1,920)")
+    parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS))
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 256, 4096])
     parser.add_argument("--c-steps", type=int, default=100_000, help="MuJoCo C steps per timed call")
     parser.add_argument("--repeats", type=int, default=3, help="timed calls per measurement (best)")
@@ -752,13 +755,13 @@ def main() -> None:
     commit = git_commit()
     step_rows: list[dict] = []
     if "c" in args.only:
-        for arm in ARMS:
+        for arm in args.arms:
             print(f"MuJoCo C, {arm}", flush=True)
             step_rows += c_rows(
                 arm, physics.physics_config(arm, dt), q0[arm], args.batches, args.c_steps, args.repeats
             )
     if "mjx" in args.only:
-        for arm in ARMS:
+        for arm in args.arms:
             print(f"MJX on CPU, {arm} (subprocesses)", flush=True)
             step_rows += mjx_rows(arm, q0[arm], dt, args.batches, args)
     step_rows.sort(key=lambda r: (ARMS.index(r["arm"]), r["batch"]))

@@ -10,7 +10,8 @@
    at a fixed in-limit configuration by its drives (the pick-and-place ``q0_rad`` for the Jaco2,
    ``wam_reach.start_configuration()`` for the WAM; ctrl = q0, the controls of a zero velocity
    command), the bottle standing: ``jit`` of a ``lax.scan`` of K ``mjx.step`` over a ``vmap``-ed
-   batch from the MuJoCo C state (``mjx.put_data``), compile (``lower().compile()``) apart, then the
+   batch of ``scene(config, for_mjx=True)`` (as ``mjx_plant``) from its MuJoCo C state
+   (``mjx.put_data``), compile (``lower().compile()``) apart, then the
    best of 3 calls. Steps/s = batch x K / seconds.
 3. **Pick-and-place**: the ``pick-place`` document's defaults (cascade filter, 1,920 filter steps x 4
    control steps = 120 s at 64 Hz) with ``plant=mjx_plant(physics_config("jaco2", T_c))``, all trials
@@ -150,14 +151,14 @@ def watchdog(deadline_s: float, out: Path | None) -> None:
     timer.start()
 
 
-def held_data(config, q0):
+def held_data(config, q0, for_mjx: bool = False):
     """MuJoCo C ``MjData`` with the arm at ``q0`` at rest, held by its drives, after ``mj_forward``."""
     import mujoco
     import numpy as np
 
     from bcijax.sim import physics
 
-    model, _ = physics.scene(config)
+    model, _ = physics.scene(config, for_mjx=for_mjx)
     data = mujoco.MjData(model)
     data.qpos[:], data.qvel[:] = physics.initial_state(config, q0)
     q0 = np.asarray(q0, float)
@@ -176,9 +177,9 @@ def mjx_steps(arm: str, config, q0, batch: int, steps: int) -> None:
 
     from bcijax.sim import physics
 
-    model, _ = physics.scene(config)
+    model, _ = physics.scene(config, for_mjx=True)  # the scene less what MJX lacks (sleep, netforce)
     mx = mjx.put_model(model)
-    dx = mjx.put_data(model, held_data(config, q0))
+    dx = mjx.put_data(model, held_data(config, q0, for_mjx=True))
     batched = jax.device_put(jax.tree.map(lambda a: np.broadcast_to(a, (batch, *np.shape(a))), dx))
 
     def rollout(d):
