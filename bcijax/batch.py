@@ -269,10 +269,12 @@ def use_cpu_cores(n: int | None = None) -> int:
     return jax.local_device_count()
 
 
-#: XLA:CPU flags that make MJX on a CPU 6x (batch 1) to 100x (batch 256-1,024) faster with the pinned
-#: jax 0.10.2 and mujoco-mjx 3.17, and the rest of bcijax (filters, ErrP, the IK's SVD path) slower:
-#: opt-in, through :func:`mjx_cpu_flags` (measurements: ``docs/physics.md``, ``bench_xla_flags.py``).
-MJX_CPU_FLAGS = ("--xla_cpu_use_fusion_emitters=false", "--xla_cpu_experimental_ynn_fusion_type=")
+#: The XLA:CPU flag that makes MJX on a CPU 6-8x faster at batch 1 and 10-300x at batch 256-4,096 with
+#: the pinned jax 0.10.2 and mujoco-mjx 3.17 (XLA's loop emitter instead of its fusion emitters), and the
+#: MI filters 3-6x, the ErrP pools 1.1-1.5x slower: opt-in, through :func:`mjx_cpu_flags`. Issue 14's
+#: second flag, ``--xla_cpu_experimental_ynn_fusion_type=``, adds nothing measurable to MJX, and with
+#: both MJX hangs at batch 4,096 (``docs/physics.md``, ``benchmarks/bench_xla_flags.py``).
+MJX_CPU_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
 
 
 def mjx_cpu_flags() -> bool:
@@ -282,8 +284,8 @@ def mjx_cpu_flags() -> bool:
     XLA reads ``XLA_FLAGS`` once, when JAX starts its backend: call it before JAX first runs anything
     (importing jax and bcijax is fine). Afterwards it changes nothing and returns False. A flag that
     ``XLA_FLAGS`` already sets, to any value, is left as it is. The flags apply to every computation of
-    the process, and slow the MI filters about 5x and the ErrP pools about 1.4x (``docs/physics.md``),
-    so the command line and the library never call it on their own.
+    the process, and slow the MI filters 3-6x and the ErrP pools 1.1-1.5x (``docs/physics.md``), so the
+    command line and the library never call it on their own.
     """
     try:
         from jax._src import xla_bridge

@@ -24,6 +24,9 @@ the workers' JSON lines and prints two Markdown tables (and writes them as CSV u
   own subprocess, default and flags run one after the other (so that the VM's drift affects both
   alike); non-JAX rows (the C filters, the MuJoCo C and Pinocchio loops) are controls that the flags
   cannot change: their ratio shows the machine's noise.
+
+``--settings`` adds the two flags one at a time. The measurements and the decision they led to
+(``bcijax.batch.mjx_cpu_flags``, opt-in, the fusion-emitter flag alone): ``docs/physics.md``.
 """
 
 from __future__ import annotations
