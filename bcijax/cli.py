@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import io
 import multiprocessing
 import os
@@ -127,7 +128,20 @@ def _run_captured(name: str, seed: int, out: Path) -> str:
     buffer = io.StringIO()
     with contextlib.redirect_stdout(buffer):
         _run_one(name, None, seed, out)
+    _release_compiled()
     return buffer.getvalue()
+
+
+def _release_compiled() -> None:
+    """Free the compiled programs of a finished study before a long-lived process runs the next one.
+
+    Each XLA:CPU executable maps about 19 memory regions and Linux allows a process 65,530
+    (``vm.max_map_count``); past it XLA aborts inside a compilation. No study reuses another's programs.
+    """
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
 
 
 def _quiet_worker() -> None:
@@ -150,6 +164,7 @@ def _run_all(seed: int, out: Path, jobs: int | None, names: list[str] | None = N
     if jobs == 1:
         for name in names:
             _run_one(name, None, seed, out / name)
+            _release_compiled()
     else:
         context = multiprocessing.get_context("spawn")  # a fresh JAX in each worker
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_quiet_worker) as pool:

@@ -75,9 +75,9 @@ ROOT = HERE.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-#: XLA:CPU flags for MJX (issue 14: no fusion emitters, no YNNPACK fusions; the candidates that
-#: benchmarks/bench_xla_flags.py measures), appended to XLA_FLAGS of every MJX subprocess.
-MJX_CPU_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_experimental_ynn_fusion_type="
+from bcijax.batch import MJX_CPU_FLAGS  # noqa: E402  (the library's opt-in XLA:CPU flags for MJX)
+from bcijax.compilation import CompileClock  # noqa: E402
+
 ARMS = ("jaco2", "wam")
 OUTCOMES = ("completed", "failed_grasp", "safety_violated", "arm_contact", "object_lost")
 #: filter periods timed apart at the start of a host-stepped run (they hold the compilation)
@@ -188,7 +188,7 @@ def run_worker(argv: list[str], flags: bool, timeout_s: float) -> dict:
     """This script as a worker subprocess (its own process group, killed at ``timeout_s``)."""
     env = dict(os.environ)
     if flags:
-        env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {MJX_CPU_FLAGS}".strip()
+        env["XLA_FLAGS"] = " ".join([*env.get("XLA_FLAGS", "").split(), *MJX_CPU_FLAGS])
     proc = subprocess.Popen(
         [sys.executable, str(Path(__file__).resolve()), "--worker", *argv],
         cwd=ROOT,
@@ -354,25 +354,6 @@ def mjx_rows(arm: str, q0, dt: float, batches: list[int], args) -> list[dict]:
 
 
 # -------------------------------------------------------------------------------------- pick-and-place
-class CompileClock:
-    """Seconds JAX spends tracing, lowering and compiling, summed from ``jax.monitoring``'s duration
-    events: what part of a timed call was compilation."""
-
-    EVENTS = (
-        "/jax/core/compile/jaxpr_trace_duration",
-        "/jax/core/compile/jaxpr_to_mlir_module_duration",
-        "/jax/core/compile/backend_compile_duration",
-    )
-
-    def __init__(self):
-        import jax.monitoring
-
-        self.seconds = 0.0
-        jax.monitoring.register_event_duration_secs_listener(self._on)
-
-    def _on(self, event: str, duration_secs: float, **_) -> None:
-        if event in self.EVENTS:
-            self.seconds += duration_secs
 
 
 class TimedPlant:
@@ -780,7 +761,7 @@ def main() -> None:
     print(f"{describe()}; {json.dumps(versions())}; commit {commit} (at the start)")
     print(
         f"parent XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}; "
-        f"MJX rows 'XLA flags appended': +{MJX_CPU_FLAGS!r}"
+        f"MJX rows 'XLA flags appended': +{' '.join(MJX_CPU_FLAGS)!r}"
     )
     if step_rows:  # printed (and saved) before the pick-and-place part: a failure there keeps them
         print(

@@ -68,8 +68,9 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-#: XLA:CPU flags for MJX (issue 14; benchmarks/bench_xla_flags.py), used by --cpu-smoke only.
-MJX_CPU_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_experimental_ynn_fusion_type="
+from bcijax.batch import mjx_cpu_flags  # noqa: E402  (the library's opt-in XLA:CPU flags for MJX)
+from bcijax.compilation import CompileClock  # noqa: E402
+
 ARMS = ("jaco2", "wam")
 OUTCOMES = ("completed", "failed_grasp", "safety_violated", "arm_contact", "object_lost")
 
@@ -219,27 +220,6 @@ def mjx_steps(arm: str, config, q0, batch: int, steps: int) -> None:
     del batched, out
 
 
-class CompileClock:
-    """Seconds JAX spends tracing, lowering and compiling, summed from ``jax.monitoring``'s duration
-    events (so that a timed call's compilation can be told apart without running it twice)."""
-
-    EVENTS = (
-        "/jax/core/compile/jaxpr_trace_duration",
-        "/jax/core/compile/jaxpr_to_mlir_module_duration",
-        "/jax/core/compile/backend_compile_duration",
-    )
-
-    def __init__(self):
-        import jax.monitoring
-
-        self.seconds = 0.0
-        jax.monitoring.register_event_duration_secs_listener(self._on)
-
-    def _on(self, event: str, duration_secs: float, **_) -> None:
-        if event in self.EVENTS:
-            self.seconds += duration_secs
-
-
 def pick_place(trials: int, chunk: int, filter_steps: int | None, clock: CompileClock) -> None:
     import jax
     import numpy as np
@@ -293,7 +273,7 @@ def main() -> int:
     if args.cpu_smoke:
         # before JAX starts: the CPU backend only, with the MJX flags (XLA reads them once)
         os.environ["JAX_PLATFORMS"] = "cpu"
-        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {MJX_CPU_FLAGS}".strip()
+        mjx_cpu_flags()
         args.batches, args.trials, args.chunk = [4], 4, 4
         args.filter_steps = args.filter_steps or 16
     if args.deadline_s is None:  # a loaded 2-core CPU compiles slowly

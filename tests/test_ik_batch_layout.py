@@ -42,7 +42,7 @@ def test_batch_last_rollout_equals_vmapped_rollout_to_rounding_on_a_short_horizo
     q0 = starts[inside][:4]
     assert len(q0) == 4
     q_goal = np.clip(q0 + rng.normal(0, 0.5, q0.shape), LO + 0.1, HI - 0.1)
-    p, R = jax.vmap(_pose)(jnp.asarray(q_goal))
+    p, R = jax.jit(jax.vmap(_pose))(jnp.asarray(q_goal))
     p = np.array(p)
     p[:, 2] = np.maximum(p[:, 2], 0.1)
     q0, p, R = jnp.asarray(q0), jnp.asarray(p), jnp.asarray(R)

@@ -319,7 +319,8 @@ def test_vmap_equals_single_and_float32(name):
         np.sum(np.asarray(out32.normal) * np.asarray(out.normal), axis=-1) > 1 - 1e-6
     )
     assert same.mean() > 0.9
-    np.testing.assert_allclose(np.asarray(out32.jacobian)[same], np.asarray(out.jacobian)[same], atol=2e-4)
+    # float32 against float64: 2.0e-4 measured at the suite's optimisation level 0
+    np.testing.assert_allclose(np.asarray(out32.jacobian)[same], np.asarray(out.jacobian)[same], atol=3e-4)
 
 
 def test_degenerate_inputs_give_no_nan_and_the_hand_computed_values():

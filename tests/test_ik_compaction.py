@@ -27,7 +27,9 @@ def _problem(dtype, seed=7):
     q = rng.uniform(LO, HI, (B, 7))
     q[: B // 4, 3] = LO[3] + rng.uniform(0.0, 0.04, B // 4)  # joint 4 at its lower limit band
     q_goal = np.clip(q + rng.normal(0, 0.6, q.shape), LO, HI)
-    p, R = jax.vmap(lambda qi: kinematics.site_pose(MODEL.kin, qi, MODEL.tool_site))(jnp.asarray(q_goal))
+    p, R = jax.jit(jax.vmap(lambda qi: kinematics.site_pose(MODEL.kin, qi, MODEL.tool_site)))(
+        jnp.asarray(q_goal)
+    )
     p = np.asarray(p).copy()
     p[: B // 2, 2] = -0.05  # half the targets below the table top
     return jnp.asarray(q, dtype), jnp.asarray(p, dtype), jnp.asarray(R, dtype)

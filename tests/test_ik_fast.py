@@ -129,7 +129,7 @@ def test_batch_axes_last_equal_one_arm_at_a_time():
     model = _model("recursive", solver="cholesky", box=False)
     rng = np.random.default_rng(63)
     q = rng.uniform(LO, HI, (5, 7))
-    p, R = jax.vmap(lambda qi: kinematics.site_pose(model.kin, qi, model.tool_site))(jnp.asarray(q))
+    p, R = jax.jit(jax.vmap(lambda qi: kinematics.site_pose(model.kin, qi, model.tool_site)))(jnp.asarray(q))
     p_t = np.asarray(p) + rng.normal(0, 0.2, (5, 3))
     step = jax.jit(lambda qi, pi, Ri: srmtp.step(model, SCENE, qi, pi, Ri))
     batched = step(jnp.asarray(q.T), jnp.asarray(p_t.T), jnp.moveaxis(R, 0, -1))

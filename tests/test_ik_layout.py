@@ -32,7 +32,7 @@ def test_fast_path_and_shared_logic_import_without_the_reference_solver():
 
 
 def test_dead_code_is_gone():
-    assert not hasattr(quaternion, "to_xyzw") and not hasattr(quaternion, "conjugate")
+    assert not hasattr(quaternion, "to_xyzw")  # (conjugate is back: the physics plants' grasp uses it)
     assert not hasattr(srmtp.IKModel, "n_set")
 
 

@@ -358,7 +358,10 @@ def test_zero_hysteresis_ignores_the_previous_mode(steps):
                 active=jnp.asarray(rng.random(base.active.shape) < 0.5)
             )
             np.testing.assert_array_equal(step(*args, prev).active, base.active)
-            np.testing.assert_array_equal(step(*args, prev).qdot, base.qdot)
+            # the same mode, so the same command up to rounding: the programs with and without a
+            # previous output are compiled apart (bit-equal at XLA's default optimisation; at the test
+            # suite's level 0 they differ by up to 3e-6 rad/s near the limits, measured)
+            np.testing.assert_allclose(step(*args, prev).qdot, base.qdot, rtol=0, atol=1e-5)
 
 
 def test_batch_last_fast_path_selects_each_arms_mode(steps):

@@ -89,12 +89,14 @@ def _steps(dtype, damping_max, levels):
 def test_active_hand_table_task_is_kept_at_zero_damping(dtype, damping_max, levels, tol_rate, tol_qdot):
     m, params, steps = _steps(dtype, damping_max, levels)
     row = srmtp.task_layout(m).index("hand|table")
+    rotation = jax.jit(lambda q: srmtp.kinematics.site_pose(m.kin, q, m.tool_site)[1])
+    set_tasks = jax.jit(lambda q: srmtp.set_tasks(m, params, q))
     for q, p_t in CASES:
         q, p_t = np.asarray(q), np.asarray(p_t)
-        R = np.asarray(srmtp.kinematics.site_pose(m.kin, jnp.asarray(q), m.tool_site)[1])
+        R = np.asarray(rotation(jnp.asarray(q)))
         args = (jnp.asarray(q, dtype), jnp.asarray(p_t, dtype), jnp.asarray(R, dtype))
         svd, fast = steps["svd"](*args), steps["cholesky"](*args)
-        tasks = srmtp.set_tasks(m, params, args[0])
+        tasks = set_tasks(args[0])
         assert bool(svd.active[row]) and bool(fast.active[row])  # the hand's table task
         assert 0.0 < float(tasks.sigma[row])  # inside its set: it must not move
         g = np.asarray(tasks.G[row], np.float64)

@@ -109,7 +109,7 @@ def test_converges_to_reachable_targets(levels, law, solver):
     m = model(levels, law, solver=solver)
     starts = mid_configs(16, seed=42)
     goals = mid_configs(16, seed=43)
-    pose = jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site))
+    pose = jax.jit(jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site)))
     p_t, R_t = pose(jnp.asarray(goals))
     _, (pos_err, ori_err, _, _) = rollout_fn(levels, law, 1500, solver=solver)(
         free_params(), jnp.asarray(starts), p_t, R_t
@@ -129,10 +129,10 @@ def test_never_violates_joint_limits_or_table(solver):
     n = 64
     rng = np.random.default_rng(44)
     candidates = jnp.asarray(mid_configs(20 * n, seed=45))
-    sigma0 = np.asarray(jax.vmap(lambda q: srmtp.set_tasks(m, params, q).sigma)(candidates))
+    sigma0 = np.asarray(jax.jit(jax.vmap(lambda q: srmtp.set_tasks(m, params, q).sigma))(candidates))
     starts = candidates[np.flatnonzero(sigma0.min(axis=1) > 0.05)[:n]]  # start inside every set
     assert starts.shape[0] == n
-    pose = jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site))
+    pose = jax.jit(jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site)))
     _, R_t = pose(starts)
     # targets below the table, or far beyond reach (forcing joints to their limits)
     p_t = np.column_stack([rng.uniform(-0.8, 0.8, n), rng.uniform(-0.8, 0.8, n), rng.uniform(-0.4, -0.05, n)])
@@ -171,10 +171,11 @@ def test_validation():
         srmtp.ik_model(JACO, "grasp", law="qp")
 
 
-def _axis_inside_an_obstacle(m, q):
-    """Some arm geom deeper in an obstacle than its radius (its axis inside the table slab)."""
-    d = np.asarray(clearance.clearance(m.kin, m.pairs, jnp.asarray(q)).distance_m)
-    return bool(np.any(d <= -m.pairs.geom_radius[m.pairs.pair_geom]))
+def _axis_inside_an_obstacle(m):
+    """A jitted test of ``q``: some arm geom deeper in an obstacle than its radius (its axis inside the
+    table slab)."""
+    depth = jnp.asarray(-m.pairs.geom_radius[m.pairs.pair_geom])
+    return jax.jit(lambda q: jnp.any(clearance.clearance(m.kin, m.pairs, q).distance_m <= depth))
 
 
 @pytest.mark.parametrize(
@@ -198,14 +199,16 @@ def test_matches_numpy_reference_step_for_step(levels, law, box):
         sphere_radii_m=[0.15],
     )
     step = jax.jit(lambda q, pt, Rt: srmtp.step(m, params, q, pt, Rt))
+    pose = jax.jit(lambda q: kinematics.site_pose(m.kin, q, m.tool_site))
+    inside = _axis_inside_an_obstacle(m)
     rng = np.random.default_rng(47)
     n_active = 0
     for q in mid_configs(40, seed=48, margin=0.0):
         q[rng.integers(0, 7)] = rng.uniform(LO.min(), HI.max())  # sometimes at or past a limit
-        p, R, _ = kinematics.site_jacobian(m.kin, jnp.asarray(q), m.tool_site)
+        p, R = pose(jnp.asarray(q))
         p_target = np.asarray(p) + rng.normal(0, 0.2, 3)
         R_target = np.asarray(R) @ _small_rotation()
-        if _axis_inside_an_obstacle(m, q):  # mj_geomDistance differs from ours there (docs/ik.md)
+        if bool(inside(jnp.asarray(q))):  # mj_geomDistance differs from ours there (docs/ik.md)
             continue
         out = step(jnp.asarray(q), jnp.asarray(p_target), jnp.asarray(R_target))
         qdot, active = reference.step(JACO, m, params, q, p_target, R_target)
@@ -221,9 +224,9 @@ def test_sphere_obstacle_is_never_entered(solver):
     center, radius = np.array([0.45, 0.0, 0.35]), 0.12
     params = srmtp.ik_params(dtype=jnp.float64, sphere_centers_m=[center], sphere_radii_m=[radius])
     candidates = jnp.asarray(mid_configs(400, seed=49))
-    pose = jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site))
+    pose = jax.jit(jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site)))
     p0, R0 = pose(candidates)
-    sigma0 = np.asarray(jax.vmap(lambda q: srmtp.set_tasks(m, params, q).sigma)(candidates))
+    sigma0 = np.asarray(jax.jit(jax.vmap(lambda q: srmtp.set_tasks(m, params, q).sigma))(candidates))
     keep = np.flatnonzero(sigma0.min(axis=1) > 0.05)[:32]
     # aim straight through the sphere: the target is the start mirrored about its centre
     p_t = 2 * center - np.asarray(p0)[keep]
@@ -240,12 +243,12 @@ def test_workspace_box_is_never_left(solver):
     m = model(POSE, "recursive", True, solver)
     params = srmtp.ik_params(dtype=jnp.float64, box_min_m=(-0.5, -0.5, 0.1), box_max_m=(0.5, 0.5, 0.9))
     candidates = jnp.asarray(mid_configs(400, seed=50))
-    sigma0 = np.asarray(jax.vmap(lambda q: srmtp.set_tasks(m, params, q).sigma)(candidates))
+    sigma0 = np.asarray(jax.jit(jax.vmap(lambda q: srmtp.set_tasks(m, params, q).sigma))(candidates))
     keep = np.flatnonzero(sigma0.min(axis=1) > 0.05)[:32]
     assert keep.size >= 16
     rng = np.random.default_rng(51)
     p_t = rng.normal(0, 1.5, (keep.size, 3))  # mostly outside the box
-    _, R0 = jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site))(candidates[keep])
+    _, R0 = jax.jit(jax.vmap(lambda q: kinematics.site_pose(m.kin, q, m.tool_site)))(candidates[keep])
     _, (_, _, sigma, _) = rollout_fn(POSE, "recursive", 400, True, solver)(
         params, candidates[keep], jnp.asarray(p_t), R0
     )

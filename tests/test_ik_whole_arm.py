@@ -95,7 +95,7 @@ def _near_table_states(m, n, seed):
     ok = (sigma.min(axis=1) > 0.0) & (sigma.min(axis=1) < 0.03)
     q = q[ok][:n]
     assert len(q) == n
-    p, R = jax.vmap(lambda qi: kinematics.site_pose(m.kin, qi, m.tool_site))(jnp.asarray(q))
+    p, R = jax.jit(jax.vmap(lambda qi: kinematics.site_pose(m.kin, qi, m.tool_site)))(jnp.asarray(q))
     p_t = np.asarray(p) + np.array([0.0, 0.0, -0.2]) + rng.normal(0, 0.05, (n, 3))
     return q, p_t, np.asarray(R)
 
@@ -128,11 +128,12 @@ def test_both_solvers_and_the_reference_tasks_agree_with_clearance_tasks_active(
     m, steps = _steps(law, levels)
     rows = srmtp.task_layout(m).rows("clearance")
     n_compared = 0
+    set_tasks = jax.jit(lambda q: srmtp.set_tasks(m, PARAMS64, q))
     for q, p_t, R in zip(*_near_table_states(m, 12, seed=3), strict=True):
         args = (jnp.asarray(q), jnp.asarray(p_t), jnp.asarray(R))
         svd, fast = steps["svd"](*args), steps["cholesky"](*args)
         sigma_ref, G_ref, threshold_ref = reference_tasks.set_tasks(JACO, m, PARAMS64, q)
-        tasks = srmtp.set_tasks(m, PARAMS64, jnp.asarray(q))
+        tasks = set_tasks(jnp.asarray(q))
         np.testing.assert_allclose(tasks.sigma, sigma_ref, atol=1e-9)
         np.testing.assert_allclose(tasks.G, G_ref, atol=1e-7)  # FD Jacobians of mj_geomDistance
         np.testing.assert_allclose(tasks.threshold, threshold_ref, atol=0)

@@ -27,7 +27,7 @@ def batched_kinematics(name, dtype):
     @jax.jit
     def run(qs):
         """(B, nv) -> batch-first outputs; the tool site via vmap, all bodies via the batch-last path."""
-        p, R, J = jax.vmap(lambda q: site_jacobian(kin, q, site))(qs)
+        p, R, J = jax.jit(jax.vmap(lambda q: site_jacobian(kin, q, site)))(qs)
         frames = forward(kin, qs.T)
         return p, R, J, jnp.moveaxis(frames.x, -1, 0), jnp.moveaxis(frames.R, -1, 0)
 
@@ -128,7 +128,7 @@ def test_batch_last_equals_vmap_and_site_pose():
     site = kin.site_id("grasp")
     qs = jnp.asarray(random_configs(model, 16, seed=35))
     p, R, J = jax.jit(lambda q: site_jacobian(kin, q, site))(qs.T)
-    pv, Rv, Jv = jax.vmap(lambda q: site_jacobian(kin, q, site))(qs)
+    pv, Rv, Jv = jax.jit(jax.vmap(lambda q: site_jacobian(kin, q, site)))(qs)
     np.testing.assert_allclose(jnp.moveaxis(p, -1, 0), pv, atol=1e-14)
     np.testing.assert_allclose(jnp.moveaxis(R, -1, 0), Rv, atol=1e-14)
     np.testing.assert_allclose(jnp.moveaxis(J, -1, 0), Jv, atol=1e-14)
@@ -184,6 +184,17 @@ def test_quaternions_against_mujoco():
         prod = np.zeros(4)
         mujoco.mju_mulQuat(prod, q, r)
         np.testing.assert_allclose(quaternion.multiply(jnp.asarray(q), jnp.asarray(r)), prod, atol=1e-12)
+        v, inverse, turned = rng.standard_normal(3), np.zeros(4), np.zeros(3)
+        mujoco.mju_negQuat(inverse, q)
+        mujoco.mju_rotVecQuat(turned, v, q)
+        for xp in (np, jnp):  # the plants call them on NumPy arrays, the graph on JAX arrays
+            np.testing.assert_allclose(
+                quaternion.multiply(xp.asarray(q), xp.asarray(r), xp), prod, atol=1e-12
+            )
+            np.testing.assert_allclose(quaternion.conjugate(xp.asarray(q), xp), inverse, atol=0)
+            np.testing.assert_allclose(
+                quaternion.rotate(xp.asarray(q), xp.asarray(v), xp), turned, atol=1e-12
+            )
     np.testing.assert_allclose(
         quaternion.from_xyzw(jnp.asarray([-0.5, 0.5, 0.5, -0.5])), [-0.5, -0.5, 0.5, 0.5]
     )

@@ -26,7 +26,7 @@ independent of the code under test.
 Compilation is the cost: every pick-and-place test shares the full-length configuration (1920 filter
 periods, float64) and three compilations (the in-graph kinematic trial, the host step without and with
 an object); the MJX trial compiles in a subprocess with the XLA:CPU flags that issue 14 uses for MJX
-(MJX_CPU_FLAGS of ``benchmarks/bench_physics.py``), which halve its compilation.
+(``bcijax.batch.MJX_CPU_FLAGS``), which halve its compilation.
 """
 
 import copy
@@ -44,6 +44,7 @@ import pytest
 from arm_configs import random_configs
 
 from bcijax import documents
+from bcijax.batch import MJX_CPU_FLAGS
 from bcijax.robots import arm_limits, load_model, model_path
 from bcijax.sim import host_physics, host_stepped, physics, pick_place_setup, pick_place_trial, wam_reach
 
@@ -51,8 +52,6 @@ DT_C = 1.0 / 64  # s, the pick-and-place control period
 ARMS = ("jaco2", "wam")
 WAM_Q = np.array([0.0, 0.3, 0.0, 1.2, 0.0, 0.3, 0.0])  # rad, in front of the board, clear of it
 START_Q = {"jaco2": np.asarray(pick_place_setup.START_Q_RAD, float), "wam": np.array(wam_reach.INITIAL_Q_RAD)}
-#: XLA:CPU flags for MJX (issue 14, benchmarks/bench_physics.py MJX_CPU_FLAGS)
-MJX_CPU_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_experimental_ynn_fusion_type="
 
 
 def _config(arm, control_dt_s=DT_C, **kwargs):
@@ -133,11 +132,11 @@ class _Frames:
     def relative(self):
         """The bottle's position (m) and orientation in the hand frame (link7)."""
         lay, d = self.layout, self.data
-        q_hand = d.xquat[lay.hand_body]
-        p = physics.quat_rotate(
-            np, physics.quat_conj(np, q_hand), d.xpos[lay.object_body] - d.xpos[lay.hand_body]
-        )
-        return p, physics.quat_mul(np, physics.quat_conj(np, q_hand), d.xquat[lay.object_body])
+        inverse, p, q = np.zeros(4), np.zeros(3), np.zeros(4)  # MuJoCo C's quaternion functions
+        mujoco.mju_negQuat(inverse, d.xquat[lay.hand_body])
+        mujoco.mju_rotVecQuat(p, d.xpos[lay.object_body] - d.xpos[lay.hand_body], inverse)
+        mujoco.mju_mulQuat(q, inverse, d.xquat[lay.object_body])
+        return p, q
 
     def cartesian_velocity(self, v_m_s):
         """Joint velocities (7,) that move the grasp site at ``v_m_s`` (3,) without turning it."""
@@ -817,7 +816,8 @@ def test_mjx_trial_follows_the_host_stepped_joints(tmp_path, pick_place, physics
     (measured 2e-15). The MJX trial compiles in a subprocess with MJX_CPU_FLAGS (about 1.7 min
     instead of 3.9 on this 2-core machine)."""
     out = tmp_path / "mjx.npz"
-    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} {MJX_CPU_FLAGS}".strip())
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    env = dict(os.environ, XLA_FLAGS=" ".join([*flags, *(f for f in MJX_CPU_FLAGS if f not in flags)]))
     done = subprocess.run(
         [sys.executable, "-c", MJX_SCRIPT, str(out), str(MJX_FILTER_STEPS)],
         env=env,

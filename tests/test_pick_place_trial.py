@@ -74,10 +74,12 @@ def test_the_seed_constants_are_the_scenes():
 
 def test_the_start_configuration_is_the_solved_start_pose(cascade):
     """The stored start configuration is what the IK solves again, and puts the grasp site at the start
-    in the user 2-D orientation (forward kinematics by MuJoCo), inside the joint limits."""
+    in the user 2-D orientation (forward kinematics by MuJoCo), inside the joint limits. The solve runs
+    on the first 64 of the 256 default candidates (the generator draws them row by row, so they are the
+    default's first 64; the stored pose is among them): a quarter of the time."""
     _, params = cascade
     q = np.asarray(pick_place_setup.START_Q_RAD, np.float64)
-    np.testing.assert_allclose(pick_place_setup.start_configuration(), q, atol=1e-5)
+    np.testing.assert_allclose(pick_place_setup.start_configuration(candidates=64), q, atol=1e-5)
     np.testing.assert_array_equal(np.asarray(params.q0_rad), q.astype(np.float32))
     model = load_model("jaco2_table")
     data = mujoco.MjData(model)

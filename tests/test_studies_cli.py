@@ -43,7 +43,7 @@ def test_registry_holds_the_issue_studies():
         studies.get("no-such-study")
 
 
-@pytest.mark.parametrize("name", sorted(EXPECTED))
+@pytest.mark.parametrize("name", sorted(set(EXPECTED) - {"ik-safety"}))  # ik-safety: its own test below
 def test_study_writes_its_outputs(name, tmp_path):
     summary = _run(name, 16, 0, tmp_path)
     assert isinstance(summary, str) and summary
@@ -125,11 +125,11 @@ def test_cli_errors(capsys):
     assert exc.value.code == 2
 
 
-def test_ik_safety_scenarios_are_hard_and_judged():
-    """16 scenarios x 4 solver/law (the CLI test's shapes): every target kind and configuration occurs,
-    the set tasks engage, no joint-range or velocity violation (MuJoCo's limits), and the summary is the
-    per-run table's. Starts are clear of every obstacle by MuJoCo; targets lie where their kind says,
-    from the scene's table geom (top at z = 0, x in [-0.9, 0.1] m)."""
+def test_ik_safety_scenarios_are_hard_and_judged(tmp_path):
+    """The study at 16 scenarios x 4 solver/law writes its outputs; every target kind and configuration
+    occurs, the set tasks engage, no joint-range or velocity violation (MuJoCo's limits), and the summary
+    is the per-run table's. Starts are clear of every obstacle by MuJoCo; targets lie where their kind
+    says, from the scene's table geom (top at z = 0, x in [-0.9, 0.1] m)."""
     from bcijax.robots import load_model
     from bcijax.sim import arm_check
     from bcijax.studies import ik_safety
@@ -144,7 +144,11 @@ def test_ik_safety_scenarios_are_hard_and_judged():
     assert ((sc["p"][below | over, 0] > -0.9) & (sc["p"][below | over, 0] < 0.1)).all()
     assert (sc["p"][behind, 0] > 0.1).all() and sc["long"].sum() == 2
 
-    table = ik_safety.runs(16, seed=0)
+    summary_line = _run("ik-safety", 16, 0, tmp_path)
+    assert isinstance(summary_line, str) and summary_line
+    for file in EXPECTED["ik-safety"]:
+        assert (tmp_path / file).stat().st_size > 0, file
+    table = pd.read_csv(tmp_path / "ik_safety_runs.csv")
     assert len(table) == 16 * 4 and set(table.kind) == set(ik_safety.KINDS)
     assert set(zip(table.solver, table.law, strict=True)) == set(ik_safety.CONFIGS)
     assert set(table.steps) == {ik_safety.SHORT_STEPS, ik_safety.LONG_STEPS}

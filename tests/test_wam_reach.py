@@ -286,3 +286,23 @@ def test_moves_go_through_the_plant_interface():
         q0
     )
     assert int(steps) == 40
+
+
+def test_host_stepped_reach_is_the_in_graph_reach():
+    """``host_stepped.run_reach`` (the control step jitted, the kinematic plant on the host in float64)
+    against ``wam_reach.moves`` in the graph (float32 state): two moves of 40 steps each, the final
+    joints and every logged pointer position within float32 rounding."""
+    from bcijax.sim import host_physics, host_stepped
+
+    model, params, _, q0 = _setup()
+    p_from = np.stack([_target(params, (2, 2)), _target(params, (2, 3))])
+    p_to = np.stack([_target(params, (2, 3)), _target(params, (1, 3))])
+    q_graph, log_graph, _ = jax.jit(lambda q: wam_reach.moves(model, params, q, p_from, p_to, 40))(q0)
+    plant = host_physics.KinematicPhysics(1)
+    q_host, log_host = host_stepped.run_reach(model, params, q0[None], p_from[None], p_to[None], 40, plant)
+    assert log_host.p_pointer_m.shape == (1, 2, 40, 3) == (1, *log_graph.p_pointer_m.shape)
+    np.testing.assert_allclose(q_host[0], q_graph, atol=2e-5)
+    np.testing.assert_allclose(log_host.p_pointer_m[0], log_graph.p_pointer_m, atol=2e-5)
+    np.testing.assert_allclose(log_host.time_s[0], log_graph.time_s, atol=1e-5)
+    gap = np.linalg.norm(log_host.p_pointer_m[0, :, [0, -1]] - p_to[:, None], axis=-1)  # (moves, start/end)
+    assert (gap[:, 1] < gap[:, 0] - 0.01).all()  # each move went towards its target

@@ -19,11 +19,12 @@ def from_xyzw(q_xyzw: jax.Array) -> jax.Array:
     return jnp.concatenate([q_xyzw[..., 3:], q_xyzw[..., :3]], axis=-1)
 
 
-def multiply(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Hamilton product ``a * b`` (apply ``b`` first, then ``a``)."""
-    aw, ax, ay, az = jnp.moveaxis(a, -1, 0)
-    bw, bx, by, bz = jnp.moveaxis(b, -1, 0)
-    return jnp.stack(
+def multiply(a: jax.Array, b: jax.Array, xp=jnp) -> jax.Array:
+    """Hamilton product ``a * b`` (apply ``b`` first, then ``a``), in array module ``xp`` (jax.numpy or
+    numpy: the host-stepped plants call it on NumPy arrays)."""
+    aw, ax, ay, az = xp.moveaxis(a, -1, 0)
+    bw, bx, by, bz = xp.moveaxis(b, -1, 0)
+    return xp.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,
             aw * bx + ax * bw + ay * bz - az * by,
@@ -32,6 +33,17 @@ def multiply(a: jax.Array, b: jax.Array) -> jax.Array:
         ],
         axis=-1,
     )
+
+
+def conjugate(q: jax.Array, xp=jnp) -> jax.Array:
+    """The conjugate (the inverse rotation of a unit quaternion)."""
+    return q * xp.asarray([1.0, -1.0, -1.0, -1.0], q.dtype)
+
+
+def rotate(q: jax.Array, v: jax.Array, xp=jnp) -> jax.Array:
+    """Vectors ``v`` (..., 3) rotated by unit quaternions ``q`` (..., 4): ``q (0, v) q*``."""
+    pure = xp.concatenate([xp.zeros_like(v[..., :1]), v], axis=-1)
+    return multiply(multiply(q, pure, xp), conjugate(q, xp), xp)[..., 1:]
 
 
 def to_matrix(q: jax.Array) -> jax.Array:

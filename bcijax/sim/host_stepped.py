@@ -236,14 +236,18 @@ def run_reach(model, params, q0_rad, p_from_m, p_to_m, steps: int, plant, progre
     step = _reach_program(model, steps)
     dtype = np.dtype(params.dt_s.dtype)
     plant.reset(np.broadcast_to(np.asarray(q0_rad, np.float64), (n, 7)))
-    rows = []
+    columns, treedef = None, None  # the log's leaves, (n, M * steps, ...) each, filled step by step
     for m in tqdm(range(moves), desc=progress, leave=False, disable=not progress):
         a, b = jnp.asarray(p_from_m[:, m], dtype), jnp.asarray(p_to_m[:, m], dtype)
         t0 = jnp.asarray(m * steps * dt, dtype)
         for k in range(steps):
             qdot, log = step(params, plant.position().astype(dtype), a, b, jnp.asarray(k, dtype), t0)
             plant.step(np.asarray(qdot, np.float64), dt)
-            rows.append(log)
-    logs = jax.tree.map(lambda *r: np.stack([np.asarray(x) for x in r], axis=1), *rows)  # (n, M*steps, ...)
-    logs = jax.tree.map(lambda a: a.reshape(n, moves, steps, *a.shape[2:]), logs)
-    return plant.position(), logs
+            leaves, treedef = jax.tree.flatten(log)
+            leaves = [np.asarray(x) for x in leaves]
+            if columns is None:
+                columns = [np.empty((n, moves * steps, *x.shape[1:]), x.dtype) for x in leaves]
+            for column, x in zip(columns, leaves, strict=True):
+                column[:, m * steps + k] = x
+    logs = [column.reshape(n, moves, steps, *column.shape[2:]) for column in columns]
+    return plant.position(), jax.tree.unflatten(treedef, logs)

@@ -50,6 +50,7 @@ import mujoco
 import numpy as np
 
 from bcijax.errors import InvalidParameter
+from bcijax.ik import quaternion
 from bcijax.robots import arm_limits, load_model, model_path
 
 #: The scene of each arm.
@@ -329,31 +330,6 @@ def drive_command(xp, config: PhysicsConfig, state: DriveState, qdot_cmd, dt_s):
     return DriveState(q_ref, v), q_ref + xp.asarray(kd / kp, qdot_cmd.dtype) * v
 
 
-def quat_mul(xp, a, b):
-    """Hamilton product of (..., 4) quaternions (w, x, y, z)."""
-    aw, ax, ay, az = (a[..., i] for i in range(4))
-    bw, bx, by, bz = (b[..., i] for i in range(4))
-    return xp.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
-def quat_conj(xp, q):
-    return q * xp.asarray([1.0, -1.0, -1.0, -1.0], q.dtype)
-
-
-def quat_rotate(xp, q, v):
-    """Rotate (..., 3) vectors ``v`` by unit quaternions ``q`` (..., 4)."""
-    zero = xp.zeros_like(v[..., :1])
-    return quat_mul(xp, quat_mul(xp, q, xp.concatenate([zero, v], axis=-1)), quat_conj(xp, q))[..., 1:]
-
-
 class GripState(NamedTuple):
     """The grasp weld's state per simulation (arrays with any leading batch axes)."""
 
@@ -386,8 +362,9 @@ def grip_update(
     slip = state.welded & (force_n > config.hold_force_n)
     slipped = state.slipped | slip
     new = closed & ~state.welded & ~slipped
-    rel_p = quat_rotate(xp, quat_conj(xp, quat_hand), p_obj - p_hand)
-    rel_q = quat_mul(xp, quat_conj(xp, quat_hand), quat_obj)
+    inverse = quaternion.conjugate(quat_hand, xp)
+    rel_p = quaternion.rotate(inverse, p_obj - p_hand, xp)
+    rel_q = quaternion.multiply(inverse, quat_obj, xp)
     relpose = xp.where(new[..., None], xp.concatenate([rel_p, rel_q], axis=-1), state.relpose)
     welded = closed & ~slipped
     return GripState(welded, slipped, relpose, state.welded & ~welded)
