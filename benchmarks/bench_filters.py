@@ -73,6 +73,31 @@ def dynamic_jax(params, xs):
     return run_trials(dynamic_filter, params, xs)[1].command
 
 
+def dynamic_c(lib, params, p2, n_steps: int, n_trials: int, out) -> None:
+    """The 2-class filter in the C loop of ``c/filters.c``: ``p2`` in, commands into ``out``."""
+    lib.dynamic_run(
+        ctypes.byref(c_params(params)),
+        p2.ctypes.data_as(ctypes.c_void_p),
+        ctypes.c_int64(n_steps),
+        ctypes.c_int64(n_trials),
+        out.ctypes.data_as(ctypes.c_void_p),
+    )
+
+
+def cascade_c(lib, params, p4, n_steps: int, n_trials: int, out) -> None:
+    """The 4-class cascade in the C loop of ``c/filters.c``: ``p4`` in, commands into ``out``."""
+    lib.cascade_run(
+        ctypes.byref(c_params(params.direction)),
+        ctypes.byref(c_params(params.sense)),
+        ctypes.c_int32(int(params.reset_sense_on_switch)),
+        ctypes.c_float(float(params.prob_tol)),
+        p4.ctypes.data_as(ctypes.c_void_p),
+        ctypes.c_int64(n_steps),
+        ctypes.c_int64(n_trials),
+        out.ctypes.data_as(ctypes.c_void_p),
+    )
+
+
 @jax.jit
 def cascade_jax(params, xs):
     """(T, 4, B) probability vectors -> commands (T, B)."""
@@ -112,27 +137,12 @@ def bench(lib, n_trials: int, n_steps: int, repeats: int, numpy_repeats: int) ->
     cases = {
         "2-class dynamic": (
             lambda: dynamic_jax(dyn, x2_j),
-            lambda: lib.dynamic_run(
-                ctypes.byref(c_params(dyn)),
-                p2.ctypes.data_as(ctypes.c_void_p),
-                ctypes.c_int64(n_steps),
-                ctypes.c_int64(n_trials),
-                cmd_c.ctypes.data_as(ctypes.c_void_p),
-            ),
+            lambda: dynamic_c(lib, dyn, p2, n_steps, n_trials, cmd_c),
             lambda: dynamic_numpy(dyn, p2),
         ),
         "4-class cascade": (
             lambda: cascade_jax(casc, x4_j),
-            lambda: lib.cascade_run(
-                ctypes.byref(c_params(casc.direction)),
-                ctypes.byref(c_params(casc.sense)),
-                ctypes.c_int32(int(casc.reset_sense_on_switch)),
-                ctypes.c_float(float(casc.prob_tol)),
-                p4.ctypes.data_as(ctypes.c_void_p),
-                ctypes.c_int64(n_steps),
-                ctypes.c_int64(n_trials),
-                cmd_c.ctypes.data_as(ctypes.c_void_p),
-            ),
+            lambda: cascade_c(lib, casc, p4, n_steps, n_trials, cmd_c),
             lambda: cascade_numpy(casc, p4),
         ),
     }

@@ -32,7 +32,6 @@ the workers' JSON lines and prints two Markdown tables (and writes them as CSV u
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import signal
@@ -148,7 +147,6 @@ def _row(bench: str, case: str, seconds: float, control: bool = False, note: str
 def worker_filters() -> None:
     """bench_filters.py's JAX kernels (and its C loop as a control), 10,000 trials x 1,600 steps."""
     sys.path.insert(0, str(HERE))
-    import ctypes
 
     import bench_filters as bf
     import jax
@@ -168,26 +166,11 @@ def worker_filters() -> None:
     cases = {
         "2-class dynamic": (
             lambda: bf.dynamic_jax(dyn, x2),
-            lambda: lib.dynamic_run(
-                ctypes.byref(bf.c_params(dyn)),
-                p2.ctypes.data_as(ctypes.c_void_p),
-                ctypes.c_int64(n_steps),
-                ctypes.c_int64(n_trials),
-                cmd.ctypes.data_as(ctypes.c_void_p),
-            ),
+            lambda: bf.dynamic_c(lib, dyn, p2, n_steps, n_trials, cmd),
         ),
         "4-class cascade": (
             lambda: bf.cascade_jax(casc, x4),
-            lambda: lib.cascade_run(
-                ctypes.byref(bf.c_params(casc.direction)),
-                ctypes.byref(bf.c_params(casc.sense)),
-                ctypes.c_int32(int(casc.reset_sense_on_switch)),
-                ctypes.c_float(float(casc.prob_tol)),
-                p4.ctypes.data_as(ctypes.c_void_p),
-                ctypes.c_int64(n_steps),
-                ctypes.c_int64(n_trials),
-                cmd.ctypes.data_as(ctypes.c_void_p),
-            ),
+            lambda: bf.cascade_c(lib, casc, p4, n_steps, n_trials, cmd),
         ),
     }
     for name, (f_jax, f_c) in cases.items():
@@ -473,13 +456,6 @@ def markdown(head: list[str], body: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def write_csv(path: Path, head: list[str], body: list[list[str]]) -> None:
-    with path.open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(head)
-        writer.writerows(body)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--worker", choices=("mjx", *REST), help=argparse.SUPPRESS)
@@ -552,6 +528,9 @@ def report(meta: dict, mjx_rows: list, rest_rows: list, settings: list[str], out
         print("\nThe rest of bcijax: seconds per timed kernel (lower is faster); control = no JAX")
         print(markdown(*tables["rest"]))
     if out:
+        sys.path.insert(0, str(HERE))
+        from bench_physics import write_csv
+
         out.mkdir(parents=True, exist_ok=True)
         for name, (head, body) in tables.items():
             write_csv(out / f"{name}.csv", head, body)
