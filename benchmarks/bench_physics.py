@@ -426,7 +426,7 @@ def host_stepped(config, params, keys, pconfig, nthread: int, warm_ticks: int, c
     rest_s = plant.t_events - plant.t_mark
     rest_plant_s = plant.plant_s - plant.plant_s_at_mark
     substeps = n * rest_ticks * config.control_per_filter * pconfig.substeps
-    step_fn = hs._pick_place_program(config)[1]
+    step_fn = hs.pick_place_program(config).step
     return dict(
         result=result,
         wall_s=end - start,

@@ -15,6 +15,10 @@ def test_every_package_folder_is_installed_under_bcijax():
     listed = set(config["packages"])
     found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "bcijax").rglob("__init__.py")}
     found |= {"bcijax.studies", "bcijax.hardware"}
+    hw = ROOT / "hardware"
+    found |= {
+        ".".join(("bcijax.hardware", *p.parent.relative_to(hw).parts)) for p in hw.rglob("*/__init__.py")
+    }
     assert listed == found
     assert all(name == "bcijax" or name.startswith("bcijax.") for name in listed)
     assert config["package-dir"] == {"bcijax.studies": "studies", "bcijax.hardware": "hardware"}

@@ -3,19 +3,24 @@
 ::
 
     controllers = init(params, keys, q0)                       (jitted, vmapped)
-    every control period t:
-        controllers, qdot, grip = step(params, controllers, q, object, key, t % P == 0)  (jitted)
-        plant.grip(grip); plant.step(qdot, dt)                 (MuJoCo C on every core, or a driver)
-        q, object = plant.position(), plant.object_pose()
+    every filter period:
+        controllers, sample = sample(params, controllers, q, key)     (jitted: user and classifier)
+        every control period t of it:
+            controllers, qdot, grip = step(params, controllers, q, object, sample.probs, ...,
+                                           begin=(t % P == 0))      (jitted)
+            plant.grip(grip); plant.step(qdot, dt)              (MuJoCo C on every core, or a driver)
+            q, object = plant.position(), plant.object_pose()
     result = finish(params, controllers, plant.events(), object)   (jitted, vmapped)
 
 This is the real-time loop's shape (one compiled step, then a driver), so the same loop runs a batch
 of simulated trials on :class:`bcijax.sim.host_physics.BatchPhysics` and, with ``n = 1``, an arm behind
 a driver with that interface (``reset``, ``position``, ``object_pose``, ``grip``, ``step``, ``events``).
+The robot loop (``hardware/apps/jaco2_pick_place.py``) calls the same ``step`` with the classifier
+stream's sample in place of ``sample``.
 
 For the pick-and-place trial (:mod:`bcijax.sim.pick_place_trial`) ``P = control_per_filter`` control
 periods make one filter period: the first also ends the previous one (the filter's restart on a mode
-switch) and begins it (user, classifier, filter), around the same
+switch) and begins it (the filter on the period's sample), around the same
 :func:`~bcijax.sim.pick_place_trial.control` step that the in-graph trial scans. One function, compiled
 once per configuration and batch shape, serves every phase (an unbatched ``lax.cond``).
 """
@@ -25,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -35,48 +41,77 @@ from bcijax.errors import InvalidParameter
 from bcijax.sim import pick_place_trial as ppt
 
 
+class PickPlaceProgram(NamedTuple):
+    """The jitted, vmapped pieces of a pick-and-place trial for one configuration (leading axis: trials).
+
+    - ``init(params, key) -> (ctrl, tick_keys)``: the controllers and every filter period's PRNG key;
+    - ``sample(params, ctrl, q, key) -> (ctrl, sample)``: the synthetic user and the classifier at the
+      start of a filter period (:func:`~bcijax.sim.pick_place_trial.tick_sample`); the robot loop
+      (``hardware/``) takes its sample from the classifier stream instead;
+    - ``step(params, ctrl, q, object, probs, wanted, begin, f_out) -> (ctrl, qdot, grip, f_out)``: one
+      control period; with ``begin`` (unbatched: the same for every trial) it first ends the previous
+      filter period and begins the next on the classifier's ``probs``
+      (:func:`~bcijax.sim.pick_place_trial.tick_end`, then
+      :func:`~bcijax.sim.pick_place_trial.tick_filter`), then runs
+      :func:`~bcijax.sim.pick_place_trial.control`. One compilation serves every phase, and the
+      simulations and the robot loop call this same function;
+    - ``finish(params, ctrl, events, final_object) -> TrialResult``;
+    - ``log_row(ctrl, sample, f_out) -> TrialLog`` row of the filter period that just ended.
+    """
+
+    init: Callable
+    sample: Callable
+    step: Callable
+    finish: Callable
+    log_row: Callable
+
+
 @functools.lru_cache(maxsize=8)
-def _pick_place_program(config: ppt.TrialConfig):
-    """The jitted, vmapped pieces of a pick-and-place trial for ``config``: ``init``, ``step`` and
-    ``finish``. ``step(params, ctrl, q, object, key, begin)`` is one control period; with ``begin``
-    (unbatched: the same for every trial) it first ends the previous filter period and begins the next
-    (:func:`~bcijax.sim.pick_place_trial.tick_end` then ``tick_begin``: nothing happens between the
-    two, so this is the in-graph order). One compilation serves every phase."""
+def pick_place_program(config: ppt.TrialConfig) -> PickPlaceProgram:
+    """The :class:`PickPlaceProgram` of ``config`` (cached: one set of jitted functions per config).
+
+    ``tick_end`` changes only the filter's state and ``tick_sample`` never reads it, so sampling before
+    ``tick_end`` is the in-graph order (tick_end, sample, filter)."""
 
     def init(params, key):
         ctrl, k_run = ppt.controller_init(config, params, key, params.q0_rad)
         return ctrl, jax.random.split(k_run, config.n_filter_steps)
 
-    def step(params, ctrl, q, obj, key, begin, aux):
+    def sample(params, ctrl, q, key):
+        return ppt.tick_sample(config, params, ctrl, q.astype(ctrl.minima.dtype), key)
+
+    def step(params, ctrl, q, obj, probs, wanted, begin, f_out):
         q = q.astype(ctrl.minima.dtype)
 
         def new_period(c, _):
-            return ppt.tick_begin(config, params, ppt.tick_end(config, params, c), q, key)
+            return ppt.tick_filter(config, params, ppt.tick_end(config, params, c), probs, wanted)
 
-        ctrl, aux = jax.lax.cond(begin, new_period, lambda c, a: (c, a), ctrl, aux)
+        ctrl, f_out = jax.lax.cond(begin, new_period, lambda c, f: (c, f), ctrl, f_out)
         ctrl, qdot, grip = ppt.control(config, params, ctrl, q, obj)
-        return ctrl, qdot, grip, aux
+        return ctrl, qdot, grip, f_out
 
     def finish(params, ctrl, events, final_object):
         ctrl = ppt.tick_end(config, params, ctrl)
         return ppt.finish(config, params, ctrl, events, final_object)
 
-    def log_row(ctrl, aux):  # the in-graph TrialLog row of the filter period that just ended
-        return ppt._log_row(ctrl, aux, ctrl.minima.dtype)
+    def log_row(ctrl, sample, f_out):  # the in-graph TrialLog row of the filter period that just ended
+        return ppt._log_row(ctrl, ppt.TickAux(*sample, f_out), ctrl.minima.dtype)
 
-    vstep = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, None, 0))
-    return (
+    vstep = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, 0, None, 0))
+    return PickPlaceProgram(
         jax.jit(jax.vmap(init)),
+        jax.jit(jax.vmap(sample)),
         jax.jit(vstep),
         jax.jit(jax.vmap(finish)),
         jax.jit(jax.vmap(log_row)),
     )
 
 
-def _aux_like(config: ppt.TrialConfig, params, ctrl, q, key):
-    """Zeros shaped like :func:`~bcijax.sim.pick_place_trial.tick_begin`'s aux for a batch."""
+def filter_output_like(config: ppt.TrialConfig, params, ctrl, probs):
+    """Zeros shaped like the filter's output for a batch (the ``f_out`` :class:`PickPlaceProgram`'s
+    ``step`` carries between filter periods)."""
     shape = jax.eval_shape(
-        jax.vmap(lambda p, c, qq, k: ppt.tick_begin(config, p, c, qq, k)[1]), params, ctrl, q, key
+        jax.vmap(lambda p, c, x: ppt.tick_filter(config, p, c, x, jnp.int32(-1))[1]), params, ctrl, probs
     )
     return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shape)
 
@@ -127,8 +162,8 @@ def run_pick_place(
     ppt.check_trial_params(config, params)
     dt = check_period(config, params, plant)
     # the step does not depend on config.log (the log rows are a separate function): one compilation
-    init, step, finish, log_row = _pick_place_program(dataclasses.replace(config, log=False))
-    ctrl, tick_keys = init(params, jnp.asarray(keys))
+    program = pick_place_program(dataclasses.replace(config, log=False))
+    ctrl, tick_keys = program.init(params, jnp.asarray(keys))
     tick_keys = np.asarray(tick_keys)
     dtype = np.dtype(ctrl.minima.dtype)
     plant.reset(np.asarray(params.q0_rad, np.float64))
@@ -142,14 +177,16 @@ def run_pick_place(
     log_q = np.empty((n, n_c, q.shape[1]), dtype) if joints else None
     log_qdot = np.empty_like(log_q) if joints else None
     t, rows = 0, []
-    aux = _aux_like(config, params, ctrl, jnp.asarray(q), jnp.asarray(tick_keys[:, 0]))
+    f_out = filter_output_like(config, params, ctrl, jnp.zeros((n, ppt.N_CLASSES), dtype))
     ticks = range(config.n_filter_steps)
     if progress:
         ticks = tqdm(ticks, desc=progress, unit="tick", leave=False)
     for i in ticks:
-        key = tick_keys[:, i]
+        ctrl, sample = program.sample(params, ctrl, q, tick_keys[:, i])
         for phase in range(config.control_per_filter):
-            ctrl, qdot, grip, aux = step(params, ctrl, q, obj, key, phase == 0, aux)
+            ctrl, qdot, grip, f_out = program.step(
+                params, ctrl, q, obj, sample.probs, sample.wanted, phase == 0, f_out
+            )
             qdot = np.asarray(qdot)
             if joints:
                 log_q[:, t], log_qdot[:, t] = q, qdot
@@ -158,10 +195,10 @@ def run_pick_place(
             plant.step(qdot.astype(np.float64), dt)
             q, obj = observe()
         if config.log:
-            rows.append(jax.tree.map(np.asarray, log_row(ctrl, aux)))
+            rows.append(jax.tree.map(np.asarray, program.log_row(ctrl, sample, f_out)))
     pose = plant.object_pose()
     events = jax.tree.map(jnp.asarray, plant.events())
-    result = finish(
+    result = program.finish(
         params, ctrl, events, None if pose is None else tuple(jnp.asarray(a, dtype) for a in pose)
     )
     result = jax.tree.map(np.asarray, result)

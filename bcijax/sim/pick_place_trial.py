@@ -289,23 +289,50 @@ def controller_init(config: TrialConfig, params: TrialParams, key: jax.Array, q0
     return ctrl, k_run
 
 
-def tick_begin(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, key: jax.Array):
-    """The start of a filter period: the user sees the end effector at ``q``, the classifier emits a
-    sample (PRNG ``key``), the filter decides this period's command. Returns ``(controller, aux)``."""
+class Sample(NamedTuple):
+    """What the user and the classifier produced at the start of a filter period (:func:`tick_sample`)."""
+
+    p_ee_m: jax.Array  # (3,) m, the end effector the user saw
+    R_ee: jax.Array  # (3, 3)
+    q_rad: jax.Array  # (nv,) rad
+    wanted: jax.Array  # () int32, the user's intention (Command value, or -1: rest)
+    probs: jax.Array  # (4,) the classifier's output
+
+
+def tick_sample(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, key: jax.Array):
+    """The synthetic side of a filter period's start: the user sees the end effector at ``q`` and the
+    classifier emits a sample (PRNG ``key``). Returns ``(controller, sample)``. On the robot the
+    classifier stream replaces this (:func:`tick_filter` takes its sample)."""
     model = config.ik
-    filt = FILTERS[config.filter]
     separation = mi.separation_for_accuracy(params.mi.accuracy, N_CLASSES)
     p_ee, R_ee = kinematics.site_pose(model.kin, q, model.tool_site)
     user, wanted = intention.intention(params.user, ctrl.user, params.policy, params.tasks, ctrl.policy, p_ee)
     mi_state, sample = mi.step(params.mi, ctrl.mi, wanted, key, separation)
-    f_state, f_out = filt.step(params.filter, ctrl.filter, sample.probs)
+    return ctrl._replace(mi=mi_state, user=user), Sample(p_ee, R_ee, q, wanted, sample.probs)
+
+
+def tick_filter(
+    config: TrialConfig, params: TrialParams, ctrl: Controller, probs: jax.Array, wanted: jax.Array
+):
+    """The device's side of a filter period's start: the filter decides this period's command from the
+    classifier's ``probs`` (4,) (a sample that is not a probability vector gives no command, as inside
+    every filter); ``wanted`` (the intention, -1 when unknown, as on the robot) only counts wrong
+    commands. Returns ``(controller, filter output)``."""
+    filt = FILTERS[config.filter]
+    f_state, f_out = filt.step(params.filter, ctrl.filter, probs)
     command = f_out.command.astype(jnp.int32)
     issued = command >= 0
     counts = ctrl.counts + jnp.stack([issued, issued & (wanted >= 0) & (command != wanted)]).astype(jnp.int32)
-    ctrl = ctrl._replace(
-        mi=mi_state, filter=f_state, user=user, counts=counts, command=command, mode_at_tick=ctrl.policy.mode
-    )
-    return ctrl, TickAux(p_ee, R_ee, q, wanted, sample.probs, f_out)
+    ctrl = ctrl._replace(filter=f_state, counts=counts, command=command, mode_at_tick=ctrl.policy.mode)
+    return ctrl, f_out
+
+
+def tick_begin(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, key: jax.Array):
+    """The start of a filter period: :func:`tick_sample` then :func:`tick_filter`. Returns
+    ``(controller, aux)``."""
+    ctrl, sample = tick_sample(config, params, ctrl, q, key)
+    ctrl, f_out = tick_filter(config, params, ctrl, sample.probs, sample.wanted)
+    return ctrl, TickAux(*sample, f_out)
 
 
 def control(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, object_m=None):

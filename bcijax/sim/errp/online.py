@@ -159,6 +159,29 @@ def observe(
     return new_state, log_post, errp.converged(params, log_post), invalid
 
 
+def _select(config, params, tabs, state, log_post, inputs, u):
+    grid = errp.grid_model(config.n)
+    return errp.select_action(
+        config.strategy, params, grid, tabs.Q, tabs.p_corr, log_post, state, u[:6], inputs.priority
+    )
+
+
+def select(
+    config: EpisodeConfig,
+    params: errp.InferenceParams,
+    tabs: Tables,
+    state: jax.Array,
+    log_post: jax.Array,
+    inputs: EpisodeInputs,
+    t: jax.Array,
+) -> jax.Array:
+    """The device's choice of action ``t`` (int32) at ``state`` on the posterior ``log_post``: the
+    selection :func:`act` makes, with the same draws. The robot loop calls this, executes the action,
+    waits for the decoder's output and then :func:`observe`."""
+    u, _ = action_draws(inputs.seeds, t, log_post.dtype)
+    return _select(config, params, tabs, state, log_post, inputs, u)
+
+
 def act(
     config: EpisodeConfig,
     params: errp.InferenceParams,
@@ -175,12 +198,9 @@ def act(
     ``goal``, ``state`` and ``t`` are (...), ``log_post`` (G, ...), ``inputs`` with trailing ``...``:
     one episode, or a batch laid out batch-last (the pools' lanes).
     """
-    grid = errp.grid_model(config.n)
     G, n_act = config.n_goals, len(errp.ACTIONS)
     u, noise = action_draws(inputs.seeds, t, log_post.dtype)
-    a = errp.select_action(
-        config.strategy, params, grid, tabs.Q, tabs.p_corr, log_post, state, u[:6], inputs.priority
-    )
+    a = _select(config, params, tabs, state, log_post, inputs, u)
     correct = tabs.optimal.reshape(-1)[goal * (G * n_act) + state * n_act + a]
     decoder_p, _ = errp_user.decode(user, errp_user.separations(user), correct, u[6], noise)
     new_state, log_post, done, invalid = observe(config, params, tabs, state, a, log_post, decoder_p)

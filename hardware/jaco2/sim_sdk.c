@@ -1,0 +1,202 @@
+/*
+ * Simulated Kinova Gen2 USB command layer for bcijax (hardware/jaco2/sim.py builds and loads it).
+ *
+ * Exports the same function names and struct layouts as Kinova.API.USBCommandLayerUbuntu.so for the
+ * subset the bcijax Jaco2 driver uses (see docs/jaco2-sdk.md), plus Sim* functions for the simulator.
+ * The structs below are a minimal copy written for this file, field for field in the order of
+ * KinovaTypes.h (Kinovarobotics/kinova-ros); enums are passed as int.
+ *
+ * State kept here: joint angles (API deg), the last angular-velocity point (API deg/s, clamped to the
+ * speed limits) and the simulated time it arrived. Time only moves in SimStep(dt): it takes the command
+ * in force (zero once no point has arrived for the watchdog time, 0.5 s by default), hands it to the
+ * physics hook (Python steps MuJoCo C and writes back angles and velocities), then advances the clock.
+ * GetAngularPosition first performs one SimStep of the control period when auto-stepping is on.
+ */
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#define NO_ERROR_KINOVA 1
+#define UNKNOWN_ERROR 666
+#define ERROR_INVALID_PARAM 2100
+#define ERROR_API_NOT_INITIALIZED 2101
+#define ANGULAR_VELOCITY 8
+#define N_ACT 7
+
+typedef struct { float Actuator1, Actuator2, Actuator3, Actuator4, Actuator5, Actuator6, Actuator7; } AngularInfo;
+typedef struct { float X, Y, Z, ThetaX, ThetaY, ThetaZ; } CartesianInfo;
+typedef struct { float Finger1, Finger2, Finger3; } FingersPosition;
+typedef struct { AngularInfo Actuators; FingersPosition Fingers; } AngularPosition;
+typedef struct {
+    float speedParameter1, speedParameter2, speedParameter3;
+    float forceParameter1, forceParameter2, forceParameter3;
+    float accelerationParameter1, accelerationParameter2, accelerationParameter3;
+} Limitation;
+typedef enum { POSITION_TYPE_FIRST = 0, POSITION_TYPE_LAST = 12 } POSITION_TYPE;
+typedef enum { HAND_NOMOVEMENT = 0, HAND_MODE_LAST = 6 } HAND_MODE;
+typedef struct {
+    POSITION_TYPE Type;
+    float Delay;
+    CartesianInfo CartesianPosition;
+    AngularInfo Actuators;
+    HAND_MODE HandMode;
+    FingersPosition Fingers;
+} UserPosition;
+typedef struct {
+    UserPosition Position;
+    int LimitationsActive;
+    int SynchroType;
+    Limitation Limitations;
+} TrajectoryPoint;
+
+/* physics hook: (dt_s, command deg/s [7], angles deg [7] in/out, velocities deg/s [7] out) -> 0 on success */
+typedef int (*StepHook)(double, const float *, float *, float *);
+
+enum { F_INIT, F_CLOSE, F_START, F_STOP, F_ANGULAR, F_ERASE, F_SEND, F_GETPOS, F_GETCMD, F_GETVEL, F_COUNT };
+static const char *FN_NAMES[F_COUNT] = {
+    "InitAPI", "CloseAPI", "StartControlAPI", "StopControlAPI", "SetAngularControl",
+    "EraseAllTrajectories", "SendBasicTrajectory", "GetAngularPosition", "GetAngularCommand",
+    "GetAngularVelocity"};
+
+static int forced_error[F_COUNT];
+static int api_open, control_on, angular_mode, auto_step = 1;
+static float angles_deg[N_ACT], velocities_deg_s[N_ACT], point_deg_s[N_ACT];
+static float limit_deg_s[N_ACT] = {36, 36, 36, 36, 48, 48, 48};
+static double now_s, point_t_s = -1e300, watchdog_s = 0.5, period_s = 0.01;
+static long n_points, n_erase;
+static StepHook hook;
+
+static void to_array(const AngularInfo *a, float *out) { memcpy(out, a, sizeof(AngularInfo)); }
+static void from_array(const float *in, AngularInfo *a) { memcpy(a, in, sizeof(AngularInfo)); }
+
+static int guard(int f) {
+    if (forced_error[f]) return forced_error[f];
+    if (f != F_INIT && !api_open) return ERROR_API_NOT_INITIALIZED;
+    return NO_ERROR_KINOVA;
+}
+
+static void command_now(float *out) {
+    /* the watchdog: no point for watchdog_s (1e-9 s tolerance for the float clock) -> zero velocity */
+    int fresh = control_on && angular_mode && (now_s - point_t_s) < watchdog_s - 1e-9;
+    for (int i = 0; i < N_ACT; i++) out[i] = fresh ? point_deg_s[i] : 0.0f;
+}
+
+static void record_point(const float *v) {
+    for (int i = 0; i < N_ACT; i++) {
+        float c = v[i];
+        point_deg_s[i] = c > limit_deg_s[i] ? limit_deg_s[i] : (c < -limit_deg_s[i] ? -limit_deg_s[i] : c);
+    }
+    point_t_s = now_s;
+    n_points++;
+}
+
+int InitAPI(void) { int r = guard(F_INIT); if (r == NO_ERROR_KINOVA) api_open = 1; return r; }
+int CloseAPI(void) { int r = guard(F_CLOSE); if (r == NO_ERROR_KINOVA) { api_open = control_on = 0; } return r; }
+int StartControlAPI(void) { int r = guard(F_START); if (r == NO_ERROR_KINOVA) control_on = 1; return r; }
+int StopControlAPI(void) { int r = guard(F_STOP); if (r == NO_ERROR_KINOVA) control_on = 0; return r; }
+int SetAngularControl(void) { int r = guard(F_ANGULAR); if (r == NO_ERROR_KINOVA) angular_mode = 1; return r; }
+
+int EraseAllTrajectories(void) {
+    int r = guard(F_ERASE);
+    if (r != NO_ERROR_KINOVA) return r;
+    memset(point_deg_s, 0, sizeof point_deg_s);
+    point_t_s = -1e300;
+    n_erase++;
+    return r;
+}
+
+int SendBasicTrajectory(TrajectoryPoint p) {
+    float v[N_ACT];
+    int r = guard(F_SEND);
+    if (r != NO_ERROR_KINOVA) return r;
+    if (p.Position.Type != ANGULAR_VELOCITY) return ERROR_INVALID_PARAM; /* the only type simulated */
+    to_array(&p.Position.Actuators, v);
+    for (int i = 0; i < N_ACT; i++)
+        if (!isfinite(v[i])) return ERROR_INVALID_PARAM;
+    if (control_on) record_point(v); /* after StopControlAPI the arm ignores API commands */
+    return r;
+}
+
+int SendAdvanceTrajectory(TrajectoryPoint p) { return SendBasicTrajectory(p); }
+
+int SimStep(double dt_s) {
+    float cmd[N_ACT];
+    command_now(cmd);
+    if (hook && hook(dt_s, cmd, angles_deg, velocities_deg_s) != 0) return UNKNOWN_ERROR;
+    now_s += dt_s;
+    return NO_ERROR_KINOVA;
+}
+
+int GetAngularPosition(AngularPosition *out) {
+    int r = guard(F_GETPOS);
+    if (r != NO_ERROR_KINOVA) return r;
+    if (auto_step && (r = SimStep(period_s)) != NO_ERROR_KINOVA) return r;
+    memset(out, 0, sizeof *out);
+    from_array(angles_deg, &out->Actuators);
+    return NO_ERROR_KINOVA;
+}
+
+int GetAngularCommand(AngularPosition *out) {
+    float cmd[N_ACT];
+    int r = guard(F_GETCMD);
+    if (r != NO_ERROR_KINOVA) return r;
+    command_now(cmd);
+    memset(out, 0, sizeof *out);
+    from_array(cmd, &out->Actuators);
+    return r;
+}
+
+int GetAngularVelocity(AngularPosition *out) {
+    int r = guard(F_GETVEL);
+    if (r != NO_ERROR_KINOVA) return r;
+    memset(out, 0, sizeof *out);
+    from_array(velocities_deg_s, &out->Actuators);
+    return r;
+}
+
+/* ---- simulator side ---- */
+void SimReset(const float *angles, const float *limits, double watchdog, double period, int autostep) {
+    memcpy(angles_deg, angles, sizeof angles_deg);
+    memcpy(limit_deg_s, limits, sizeof limit_deg_s);
+    memset(velocities_deg_s, 0, sizeof velocities_deg_s);
+    memset(point_deg_s, 0, sizeof point_deg_s);
+    memset(forced_error, 0, sizeof forced_error);
+    watchdog_s = watchdog;
+    period_s = period;
+    auto_step = autostep;
+    now_s = 0.0;
+    point_t_s = -1e300;
+    n_points = n_erase = 0;
+    api_open = control_on = angular_mode = 0;
+}
+void SimSetHook(StepHook h) { hook = h; }
+void SimSetAngles(const float *angles) { memcpy(angles_deg, angles, sizeof angles_deg); }
+double SimTime(void) { return now_s; }
+long SimPointCount(void) { return n_points; }
+long SimEraseCount(void) { return n_erase; }
+int SimFlags(void) { return api_open | (control_on << 1) | (angular_mode << 2); } /* 1 API, 2 control, 4 angular */
+void SimLastPoint(float *out) { memcpy(out, point_deg_s, sizeof point_deg_s); }
+
+int SimSetError(const char *name, int code) {
+    for (int f = 0; f < F_COUNT; f++)
+        if (strcmp(name, FN_NAMES[f]) == 0) { forced_error[f] = code == NO_ERROR_KINOVA ? 0 : code; return 1; }
+    return 0;
+}
+
+/* struct layout as this compiler lays it out: the tests compare it with the ctypes Structures */
+#define L(expr) {#expr, (long)(expr)}
+#define OFF(T, f) {#T "." #f, (long)offsetof(T, f)}
+static const struct { const char *name; long value; } LAYOUT[] = {
+    L(sizeof(AngularInfo)), L(sizeof(CartesianInfo)), L(sizeof(FingersPosition)),
+    L(sizeof(AngularPosition)), L(sizeof(Limitation)), L(sizeof(UserPosition)),
+    L(sizeof(TrajectoryPoint)), L(sizeof(POSITION_TYPE)), L(sizeof(HAND_MODE)),
+    OFF(AngularInfo, Actuator7), OFF(CartesianInfo, ThetaZ), OFF(FingersPosition, Finger3),
+    OFF(AngularPosition, Fingers), OFF(Limitation, accelerationParameter3),
+    OFF(UserPosition, Delay), OFF(UserPosition, CartesianPosition), OFF(UserPosition, Actuators),
+    OFF(UserPosition, HandMode), OFF(UserPosition, Fingers),
+    OFF(TrajectoryPoint, LimitationsActive), OFF(TrajectoryPoint, SynchroType),
+    OFF(TrajectoryPoint, Limitations),
+};
+int SimLayoutCount(void) { return (int)(sizeof LAYOUT / sizeof LAYOUT[0]); }
+const char *SimLayoutName(int i) { return LAYOUT[i].name; }
+long SimLayoutValue(int i) { return LAYOUT[i].value; }
