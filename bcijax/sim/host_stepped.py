@@ -242,7 +242,7 @@ def judged_pick_place(
 
 
 @functools.lru_cache(maxsize=8)
-def _reach_program(model, steps: int):
+def reach_program(model, steps: int):
     """The jitted WAM reaching step (:func:`bcijax.sim.wam_reach.reach_step`), vmapped over episodes."""
     from bcijax.sim import wam_reach
 
@@ -270,7 +270,7 @@ def run_reach(model, params, q0_rad, p_from_m, p_to_m, steps: int, plant, progre
     plant_dt = getattr(getattr(plant, "config", None), "control_dt_s", dt)
     if abs(plant_dt - dt) > 1e-6 * dt:
         raise InvalidParameter("dt_s", dt, f"must be the plant's control period ({plant_dt} s)")
-    step = _reach_program(model, steps)
+    step = reach_program(model, steps)
     dtype = np.dtype(params.dt_s.dtype)
     plant.reset(np.broadcast_to(np.asarray(q0_rad, np.float64), (n, 7)))
     columns, treedef = None, None  # the log's leaves, (n, M * steps, ...) each, filled step by step

@@ -9,3 +9,4 @@ from bcijax.hardware.wam.emulator import WamEmulator as WamEmulator
 from bcijax.hardware.wam.puck import PuckFrameError as PuckFrameError
 from bcijax.hardware.wam.puck import Transmission as Transmission
 from bcijax.hardware.wam.puck import transmission as transmission
+from bcijax.hardware.wam.servo import TorqueServo as TorqueServo

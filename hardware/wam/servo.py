@@ -88,7 +88,9 @@ class TorqueServo:
         self.nv = len(limits.joint_names)
         self.kp_nm_rad = self._gains("kp_nm_rad", kp_nm_rad)
         self.kd_nm_s_rad = self._gains("kd_nm_s_rad", kd_nm_s_rad)
-        self.omega_rad_s = float(check_range("velocity_filter_omega_rad_s", velocity_filter_omega_rad_s, 0.0))
+        self.omega_rad_s = float(
+            check_range("velocity_filter_omega_rad_s", velocity_filter_omega_rad_s, 0.0, lo_open=True)
+        )
         self.period_s = float(check_range("period_s", period_s, 0.0, 1.0, lo_open=True))
         self.open_timeout_s = float(check_range("open_timeout_s", open_timeout_s, 0.0, lo_open=True))
         self.lower_rad, self.upper_rad = limits.lower_rad.copy(), limits.upper_rad.copy()
