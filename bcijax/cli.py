@@ -13,6 +13,8 @@ bcijax sweep SPEC.toml [--out DIR] [--executor local|dask] [--scheduler ADDR] [-
 bcijax tune SPEC.toml [--out DIR] [--executor ...] a tuning run (bcijax.tuning): CMA-ES or gradient
 bcijax replay RECORDING.csv [...]              recorded classifier output through a filter
                                                (bcijax.hardware.replay; --help lists its options)
+bcijax robot jaco2-pick-place|wam-errp [...]   the real-time loop on the arms, real or --sim
+                                               (bcijax.hardware.robot; --help lists its options)
 """
 
 from __future__ import annotations
@@ -83,6 +85,7 @@ def _parser() -> argparse.ArgumentParser:
         )
     # listed for --help; main() hands everything after "replay" to bcijax.hardware.replay
     sub.add_parser("replay", help="replay recorded classifier output through a filter", add_help=False)
+    sub.add_parser("robot", help="the real-time loop on the Jaco2 or the WAM (or --sim)", add_help=False)
     every = study.add_parser("all", help="run every study at its default size")
     every.add_argument("--seed", type=int, default=0)
     every.add_argument("--out", type=Path, default=Path("out"), help="parent folder (default ./out)")
@@ -263,6 +266,10 @@ def main(argv: list[str] | None = None) -> int:
         except BcijaxError as exc:
             print(f"bcijax: error: {exc}", file=sys.stderr)
             return 2
+    if argv[:1] == ["robot"]:
+        from bcijax.hardware import robot
+
+        return robot.main(argv[1:])
     args = _parser().parse_args(argv)
     if args.command == "study" and args.action in ("run", "all"):
         from bcijax import machine

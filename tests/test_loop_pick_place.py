@@ -105,3 +105,31 @@ def test_stale_input_holds_the_arm_and_resumes_on_fresh_samples(setup):
     # the hold starts once the newest valid sample (t = 15/16 s) is older than 0.5 s
     first = int(np.argmax(stale))
     assert abs(table["t_s"][first] - (15 / 16 + 0.5)) <= app.period_s + 1e-9
+
+
+def test_cli_completes_the_pick_and_place_on_the_simulated_jaco2(tmp_path, capsys):
+    import json
+
+    import pandas as pd
+
+    from bcijax import cli
+    from bcijax.hardware import robot
+    from bcijax.robots import arm_limits, load_model
+
+    log_path = tmp_path / "log.parquet"
+    demo = robot.DEMO["jaco2-pick-place"]
+    args = ["robot", "jaco2-pick-place", "--sim", "--input", f"replay:{demo}", "--log", str(log_path)]
+    assert cli.main(args) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["stop"] == "done" and summary["completed"] and summary["tasks_done"] == 4
+    assert summary["invalid_samples"] == 0 and not summary["failed_grasp"]
+    # the log: every cycle, the arm inside its joint range and speed limits (the model's, checked here
+    # on the logged measurements, not by the safety layer's code)
+    table = pd.read_parquet(log_path)
+    assert len(table) == summary["cycles"] and not table["stale"].any()
+    lim = arm_limits(load_model("jaco2"))
+    q = table[[f"q_rad_{j}" for j in range(7)]].to_numpy()
+    assert np.all((q >= lim.lower_rad) & (q <= lim.upper_rad))
+    sent = table[[f"qdot_sent_rad_s_{j}" for j in range(7)]].to_numpy()
+    assert np.all(np.abs(sent) <= lim.velocity_rad_s + 1e-12)
+    assert "zero command sent" in (tmp_path / "log.events.csv").read_text()

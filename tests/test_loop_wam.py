@@ -20,8 +20,9 @@ from bcijax.hardware.inputs.replay import ReplaySource
 from bcijax.sim import errp as ee
 from bcijax.sim import host_physics, host_stepped, wam_reach
 from bcijax.studies.jaquier_table2 import cell, episode_config
+from bcijax.users import errp_user
 
-SEED = 4
+SEED = 0  # the shipped demo recording's seed
 START, GOAL = (4, 2), (4, 5)  # the seed's 1-based cells
 CLOCK = CompileClock()
 
@@ -30,7 +31,7 @@ CLOCK = CompileClock()
 def episode():
     doc = documents.defaults("wam-reach")
     config = episode_config(doc, log=True)
-    user = doc.params.user._replace(tpr=np.float32(0.95), tnr=np.float32(0.95))
+    user = errp_user.errp_user_params(tpr=0.95, tnr=0.95)  # the demo recording's decoder
     tabs = ee.tables(config, doc.params.inference)
     key = jax.random.PRNGKey(SEED)
     result, log = ee.episode_fn(config)(doc.params.inference, user, tabs, cell(GOAL), cell(START), key)
@@ -105,29 +106,39 @@ def test_a_start_away_from_the_start_configuration_is_refused(episode):
     assert driver.stopped and driver.closed and not driver.commands[1:]
 
 
-def test_episode_on_the_simulated_wam(episode):
-    import can
+def test_the_demo_recording_is_this_episode(episode):
+    import pandas as pd
 
-    from bcijax.hardware.wam import TorqueServo, WamCan, WamEmulator
+    from bcijax.hardware import robot
 
-    _, log, n, inferred, scores, app = episode
-    app.source = _decoder(scores)
-    channel = "bcijax-test-loop-wam"
-    emu = WamEmulator(channel, q0_rad=app.q_start).start()
-    bus = can.Bus(interface="virtual", channel=channel)
-    try:
-        servo = TorqueServo(WamCan(bus, reply_timeout_s=0.05, wake_wait_s=0.0))
-        clock = loop.SimulatedClock()
-        res = loop.run(servo, app, safety.safety_limits("wam"), stale_s=5.0, clock=clock, max_s=120.0)
-    finally:
-        emu.stop()
-        bus.shutdown()
-    assert res.stop_reason == "done", res.stop_reason
-    np.testing.assert_array_equal(app.actions, log.actions[:n])
-    assert app.inferred == inferred
-    # the pointer ends at the inferred goal's target: the model's forward kinematics at the emulator's q
-    model = wam_reach.reach_model()
+    *_, scores, _ = episode
+    table = pd.read_csv(robot.DEMO["wam-errp"])
+    np.testing.assert_array_equal(table[["action", "p_error"]].to_numpy(), scores)
+
+
+def test_cli_runs_the_episode_on_the_simulated_wam(episode, tmp_path, capsys):
+    import json
+
+    import pandas as pd
+
+    from bcijax import cli
+    from bcijax.hardware import robot
     from bcijax.ik import kinematics
 
-    tip = np.asarray(kinematics.site_pose(model.kin, np.asarray(emu.q_rad, np.float32), model.tool_site)[0])
+    _, log, n, inferred, _, app = episode
+    log_path = tmp_path / "wam.csv"
+    demo = robot.DEMO["wam-errp"]
+    assert cli.main(["robot", "wam-errp", "--sim", "--input", f"replay:{demo}", "--log", str(log_path)]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["stop"] == "done" and summary["converged"] and summary["n_actions"] == n
+    assert tuple(summary["inferred_rc"]) == divmod(inferred, app.n)
+    table = pd.read_csv(log_path)
+    # the actions the simulated episode took, in order (the log's action column at each reach step)
+    count = table["actions_taken"].to_numpy()
+    new = np.r_[count[0] > 0, count[1:] > count[:-1]]
+    np.testing.assert_array_equal(table["action"].to_numpy()[new], log.actions[:n])
+    # the pointer ends at the inferred goal: the model's forward kinematics at the last measured joints
+    model = wam_reach.reach_model()
+    q_end = table[[f"q_rad_{j}" for j in range(7)]].to_numpy(np.float32)[-1]
+    tip = np.asarray(kinematics.site_pose(model.kin, q_end, model.tool_site)[0])
     assert np.linalg.norm(tip - app.targets[inferred]) < 0.01

@@ -99,6 +99,7 @@ class WamErrPApp:
             "reach_step": 1,
             "phase": 1,
             "action_index": 1,
+            "actions_taken": 1,
             "action": 1,
             "state": 1,
             "p_max": 1,
@@ -230,6 +231,7 @@ class WamErrPApp:
         d["reach_step"][row, 0] = self._row["step"]
         d["phase"][row, 0] = PHASES[self.phase]
         d["action_index"][row, 0] = self.t
+        d["actions_taken"][row, 0] = len(self.actions)
         d["action"][row, 0] = self.actions[-1] if self.actions else -1
         d["state"][row, 0] = self.state
         d["p_max"][row, 0] = float(np.exp(self.log_post.max()))

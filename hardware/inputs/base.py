@@ -20,6 +20,10 @@ Two kinds of stream (``kind``):
   greater than the last valid index of the stream (a duplicate or out-of-order score is refused).
   On the wire (LSL, replay arrays) a decoder sample is the pair ``[action_index, p_error]``.
 
+* ``"pose"``: the object detector's stream, one (3,) position per detection: the grasp point of the
+  object in the arm's base frame, m (the frame of the ``pick-place`` file's ``start.object_m``).
+  Valid iff finite with every coordinate within :data:`POSE_BOUND_M`.
+
 A sample that fails validation is still delivered, with ``valid = False`` and ``error`` naming the value
 and the rule; the loop drops it, so it never becomes a command.
 """
@@ -33,8 +37,14 @@ import numpy as np
 
 from bcijax.errors import BcijaxError, InvalidParameter, InvalidProbability, check_probabilities
 
-#: The two kinds of stream a source can carry.
-KINDS = ("classifier", "decoder")
+#: The kinds of stream a source can carry.
+KINDS = ("classifier", "decoder", "pose")
+
+#: Values per object-pose sample: the object's grasp point (x, y, z) in the arm's base frame, m.
+POSE_CHANNELS = 3
+
+#: |coordinate| bound of a pose sample, m: farther than any object either arm can reach.
+POSE_BOUND_M = 3.0
 
 #: The filters' default input tolerance (``prob_tol`` of cascade_params, argmax_params, ...).
 DEFAULT_PROB_TOL = 1e-3
@@ -109,6 +119,17 @@ def classifier_sample(t_s: float, values: object, n_classes: int, prob_tol: floa
     return Sample(float(t_s), x, True, None)
 
 
+def pose_sample(t_s: float, values: object) -> Sample:
+    """Validate one object position (3,) m, base frame (never raises on bad values)."""
+    x = np.array(values, dtype=np.float64).reshape(-1)
+    if x.shape != (POSE_CHANNELS,):
+        return Sample(float(t_s), x, False, f"pose=shape {x.shape} breaks the rule: must have shape (3,)")
+    if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= POSE_BOUND_M)):
+        rule = f"must be finite with |x|, |y|, |z| <= {POSE_BOUND_M} m (base frame)"
+        return Sample(float(t_s), x, False, f"pose={x.tolist()} breaks the rule: {rule}")
+    return Sample(float(t_s), x, True, None)
+
+
 class DecoderValidator:
     """Validates ErrP decoder scores in arrival order; holds the last valid action index.
 
@@ -149,6 +170,8 @@ def check_n_channels(kind: str, n_channels: object) -> int:
         raise InvalidParameter(
             "n_channels", n_channels, "a decoder stream has 2 channels on the wire: [action_index, p_error]"
         )
+    if kind == "pose" and n_channels != POSE_CHANNELS:
+        raise InvalidParameter("n_channels", n_channels, "a pose stream has 3 channels: x, y, z (m)")
     if kind == "classifier" and n_channels < 2:
         raise InvalidParameter("n_channels", n_channels, "a classifier stream has >= 2 classes")
     return int(n_channels)
@@ -156,7 +179,7 @@ def check_n_channels(kind: str, n_channels: object) -> int:
 
 def default_channels(kind: str) -> int:
     """Wire channels when not given: 4 classes (the cascade) or the decoder pair."""
-    return DECODER_WIRE_CHANNELS if kind == "decoder" else 4
+    return {"decoder": DECODER_WIRE_CHANNELS, "pose": POSE_CHANNELS}.get(kind, 4)
 
 
 class Validator:
@@ -170,4 +193,6 @@ class Validator:
         """Validate one wire row (n_channels,) received at ``t_s``."""
         if self.kind == "classifier":
             return classifier_sample(t_s, row, self.n_channels, self.prob_tol)
+        if self.kind == "pose":
+            return pose_sample(t_s, row)
         return self._decoder.check(t_s, row[0], row[1])

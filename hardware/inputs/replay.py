@@ -41,13 +41,14 @@ from .base import (
 )
 
 DECODER_COLUMNS = ("action", "p_error")
+POSE_COLUMNS = ("x_m", "y_m", "z_m")
 TIME_COLUMN = "time_s"
 #: Float slack when comparing a due time with ``now_s`` (a clock stepping k / rate_hz exactly).
 DUE_SLACK_S = 1e-9
 
 
 def _read_csv(path: Path, kind: str) -> tuple[np.ndarray, np.ndarray | None]:
-    columns = PROBABILITY_COLUMNS if kind == "classifier" else DECODER_COLUMNS
+    columns = {"classifier": PROBABILITY_COLUMNS, "decoder": DECODER_COLUMNS, "pose": POSE_COLUMNS}[kind]
     try:
         table = pd.read_csv(path)
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
