@@ -97,25 +97,23 @@ def limit_command(
     """The command that may be sent for ``qdot_rad_s`` at the measured ``q_rad`` after
     ``qdot_prev_rad_s`` was sent (the module's rules), and the :class:`Flags` of what was changed."""
     qdot = np.asarray(qdot_rad_s, np.float64)
-    n = limits.vmax_rad_s.shape[0]
-    if qdot.shape != (n,) or not np.all(np.isfinite(qdot)) or not np.all(np.isfinite(q_rad)):
-        return np.zeros(n), Flags.NONFINITE
+    vmax = limits.vmax_rad_s
+    if qdot.shape != vmax.shape or not (np.isfinite(qdot).all() and np.isfinite(q_rad).all()):
+        return np.zeros(vmax.shape[0]), Flags.NONFINITE
     flags = Flags.NONE
-    v = np.clip(qdot, -limits.vmax_rad_s, limits.vmax_rad_s)
-    if np.any(v != qdot):
+    v = np.minimum(np.maximum(qdot, -vmax), vmax)
+    if (v != qdot).any():
         flags |= Flags.VELOCITY
     step = limits.amax_rad_s2 * dt_s
-    lo_a, hi_a = qdot_prev_rad_s - step, qdot_prev_rad_s + step
-    va = np.clip(v, lo_a, hi_a)
-    if np.any(va != v):
+    va = np.minimum(np.maximum(v, qdot_prev_rad_s - step), qdot_prev_rad_s + step)
+    if (va != v).any():
         flags |= Flags.ACCELERATION
     hi_p = _braking(limits.amax_rad_s2, dt_s, limits.upper_rad - limits.margin_rad - q_rad)
     lo_p = -_braking(limits.amax_rad_s2, dt_s, q_rad - (limits.lower_rad + limits.margin_rad))
-    vp = np.clip(va, lo_p, hi_p)  # the position bound wins: the joint must be able to stop
-    if np.any(vp != va):
+    vp = np.minimum(np.maximum(va, lo_p), hi_p)  # the position bound wins: the joint must be able to stop
+    if (vp != va).any():
         flags |= Flags.POSITION
-    vp = np.clip(vp, -limits.vmax_rad_s, limits.vmax_rad_s)
-    return vp, flags
+    return np.minimum(np.maximum(vp, -vmax), vmax), flags
 
 
 class Watchdog:

@@ -133,3 +133,26 @@ def test_cli_completes_the_pick_and_place_on_the_simulated_jaco2(tmp_path, capsy
     sent = table[[f"qdot_sent_rad_s_{j}" for j in range(7)]].to_numpy()
     assert np.all(np.abs(sent) <= lim.velocity_rad_s + 1e-12)
     assert "zero command sent" in (tmp_path / "log.events.csv").read_text()
+
+
+def test_object_poses_from_the_detector_stream_reach_the_mode_machine(setup):
+    _, params, log, _, app = setup
+    start = np.asarray(params.object_m, np.float64)
+    moved = start + np.array([0.03, -0.02, 0.0])
+    # a replay's clock starts at its first sample: a bad pose at 0 s, the detection at 1 s, one out of range
+    rows = np.array([[np.nan, 0, 0], moved, [9.0, 0, 0]])
+    poses = ReplaySource(rows, kind="pose", times_s=[0.0, 1.0, 2.0])
+    poses.open()
+    app.poses = poses
+    try:
+        _, res = _run(setup, log.probs)
+    finally:
+        app.poses = None
+    table = res.log.table()
+    obj = table[[f"object_m_{j}" for j in range(3)]].to_numpy()
+    t = table["t_s"].to_numpy()
+    np.testing.assert_allclose(
+        obj[t < 1.0 - 1e-9], np.broadcast_to(start, obj[t < 1.0 - 1e-9].shape), atol=1e-6
+    )
+    # from the detection on, the machine's object is the detected one; the two bad poses change nothing
+    np.testing.assert_allclose(obj[t >= 1.0], np.broadcast_to(moved, obj[t >= 1.0].shape), atol=1e-6)

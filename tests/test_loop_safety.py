@@ -119,16 +119,18 @@ def test_driver_fault_stops_before_any_command_of_that_cycle():
     assert len(driver.sent) == 3 and not np.any(driver.sent[-1]) and driver.stops == 1
 
 
-def test_sigterm_and_the_key_path_stop_with_a_zero_command():
-    def kill(app, now):
-        if app.k == 5:
-            os.kill(os.getpid(), signal.SIGTERM)
+def test_sigint_sigterm_and_the_key_path_stop_with_a_zero_command():
+    for sig in (signal.SIGINT, signal.SIGTERM):
 
-    old = signal.getsignal(signal.SIGTERM)
-    driver, res = _run(FakeApp(np.full(7, 0.01), on_cycle=kill))
-    assert res.stop_reason == "signal SIGTERM" and res.cycles == 6
-    assert not np.any(driver.sent[-1]) and driver.stops == 1
-    assert signal.getsignal(signal.SIGTERM) is old  # the handlers are restored
+        def kill(app, now, sig=sig):
+            if app.k == 5:
+                os.kill(os.getpid(), sig)
+
+        old = signal.getsignal(sig)
+        driver, res = _run(FakeApp(np.full(7, 0.01), on_cycle=kill))
+        assert res.stop_reason == f"signal {sig.name}" and res.cycles == 6
+        assert len(driver.sent) == 7 and not np.any(driver.sent[-1]) and driver.stops == 1
+        assert signal.getsignal(sig) is old  # the handlers are restored
     estop = safety.EStop()
     threading.Timer(0.0, estop.trip, ("key pressed",)).start()
 

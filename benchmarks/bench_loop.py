@@ -1,0 +1,164 @@
+"""The real-time loop's timing: per-cycle compute p50 / p99 / max and missed deadlines.
+
+    python benchmarks/bench_loop.py [--seconds 60] [--only wam|jaco2] [--out out/bench_loop.csv]
+
+Runs, each for ``--seconds`` on the wall clock (``hardware.loop.MonotonicClock``: sleep, then spin the
+last 0.3 ms):
+
+- the WAM's ErrP episode at 500 Hz (the reach step every 5th cycle) and the Jaco2's pick-and-place at
+  100 Hz (the control step at 64 Hz inside it), both replaying a recording made by the simulation;
+- on the simulated hardware (WAM: puck emulator on a python-can virtual bus with MuJoCo C, and the
+  torque servo with its compiled gravity model; Jaco2: the simulated SDK with MuJoCo C) and without
+  (the kinematic driver: the loop, the app and the safety layer alone);
+- with real-time scheduling (SCHED_FIFO, locked memory) where the process may, and without.
+
+"compute" is a cycle's work (driver read, input poll, the app's jitted steps, safety, driver command,
+log row); a cycle is missed when it ends after its deadline. The target of issue 15: p99 compute under
+1 ms and at most 0.1% missed 2 ms deadlines at 500 Hz with real-time scheduling. The WAM's episode
+uses a weak synthetic decoder (TPR = TNR = 0.6) so that it lasts longer than the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_physics import write_csv
+
+
+def _apps():
+    from bcijax import documents
+    from bcijax.hardware.apps import record
+    from bcijax.hardware.apps.jaco2_pick_place import PickPlaceApp
+    from bcijax.hardware.apps.wam_errp import WamErrPApp
+    from bcijax.hardware.robot import DEMO
+    from bcijax.sim import pick_place_setup
+    from bcijax.users import errp_user
+
+    doc = documents.defaults("wam-reach")
+    weak = doc._replace(params=doc.params._replace(user=errp_user.errp_user_params(tpr=0.6, tnr=0.6)))
+    scores, _ = record.errp_recording(weak, seed=0)
+    wam = WamErrPApp(doc, None)
+    config, params = pick_place_setup.from_document(documents.defaults("pick-place"))
+    jaco2 = PickPlaceApp(config, params, None)
+    return {"wam": (wam, scores[["time_s", "action", "p_error"]]), "jaco2": (jaco2, DEMO["jaco2-pick-place"])}
+
+
+def _source(arm, recording):
+    from bcijax.hardware.inputs import ReplaySource
+
+    if arm == "wam":
+        src = ReplaySource(
+            recording[["action", "p_error"]].to_numpy(),
+            kind="decoder",
+            times_s=recording["time_s"].to_numpy(),
+        )
+    else:
+        src = ReplaySource(recording, kind="classifier")
+    src.open()
+    return src
+
+
+def _driver(arm, app, hardware, clock):
+    from bcijax.hardware.driver import KinematicDriver
+
+    if arm == "wam" and hardware:
+        import can
+
+        from bcijax.hardware.wam import TorqueServo, WamCan, WamEmulator
+
+        emu = WamEmulator("bench-loop-wam", q0_rad=app.q_start).start()
+        bus = can.Bus(interface="virtual", channel="bench-loop-wam")
+        return TorqueServo(WamCan(bus, reply_timeout_s=0.05, wake_wait_s=0.0, owns_bus=True)), emu.stop
+    if arm == "jaco2" and hardware:
+        from bcijax.hardware.jaco2.driver import Jaco2Driver
+        from bcijax.hardware.jaco2.sim import SimJaco2
+
+        sim = SimJaco2(np.asarray(app.params.q0_rad[0], np.float64))
+        return Jaco2Driver(sim.sdk, clock=clock.now), lambda: None
+    q0 = app.q_start if arm == "wam" else np.asarray(app.params.q0_rad[0], np.float64)
+    return KinematicDriver(q0, 0.002 if arm == "wam" else 0.01, clock), lambda: None
+
+
+def run_one(arm, app, recording, hardware, realtime, seconds):
+    from bcijax.hardware import loop, safety
+
+    clock = loop.MonotonicClock()
+    driver, close = _driver(arm, app, hardware, clock)
+    app.source = _source(arm, recording)
+    load = os.getloadavg()[0]
+    try:
+        res = loop.run(
+            driver,
+            app,
+            safety.safety_limits(arm),
+            stale_s=5.0 if arm == "wam" else 0.5,
+            clock=clock,
+            realtime=realtime,
+            max_s=seconds,
+        )
+    finally:
+        close()
+    d, n = res.log.data, res.cycles
+    compute = d["compute_s"][:n, 0] * 1e3
+    jitter = d["jitter_s"][:n, 0] * 1e3
+    return {
+        "arm": arm,
+        "rate_hz": round(1.0 / driver.period_s),
+        "hardware": "simulated" if hardware else "none (kinematic)",
+        "scheduling": ("SCHED_FIFO" if res.realtime and res.realtime.fifo else "normal (FIFO refused)")
+        if realtime
+        else "normal",
+        "cycles": n,
+        "compute_p50_ms": round(float(np.percentile(compute, 50)), 4),
+        "compute_p99_ms": round(float(np.percentile(compute, 99)), 4),
+        "compute_max_ms": round(float(compute.max()), 3),
+        "jitter_p99_ms": round(float(np.percentile(jitter, 99)), 4),
+        "missed": res.missed,
+        "missed_pct": round(100.0 * res.missed / max(n, 1), 3),
+        "stop": res.stop_reason,
+        "load_1min": round(load, 2),
+        "realtime_note": res.realtime.message if res.realtime else "",
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--only", choices=("wam", "jaco2"), default=None)
+    parser.add_argument("--out", type=Path, default=Path("out/bench_loop.csv"))
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    apps = _apps()
+    print(f"apps compiled in {time.perf_counter() - t0:.1f} s", flush=True)
+    rows = []
+    for arm in ("wam", "jaco2"):
+        if args.only and arm != args.only:
+            continue
+        app, recording = apps[arm]
+        for hardware in (False, True):
+            for realtime in (False, True):
+                row = run_one(arm, app, recording, hardware, realtime, args.seconds)
+                rows.append(row)
+                print(
+                    f"{arm} {row['rate_hz']} Hz, hardware {row['hardware']}, {row['scheduling']}: "
+                    f"compute p50 {row['compute_p50_ms']} ms, p99 {row['compute_p99_ms']} ms, max "
+                    f"{row['compute_max_ms']} ms; missed {row['missed']} of {row['cycles']} "
+                    f"({row['missed_pct']}%), load {row['load_1min']}; stop: {row['stop']}",
+                    flush=True,
+                )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    head = list(rows[0])
+    write_csv(args.out, head, [[row[k] for k in head] for row in rows])
+    print(f"-> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
