@@ -198,3 +198,121 @@ def test_stop_sends_zeros_and_never_raises(backend):
     assert sim.flags() == {"api": False, "control": False, "angular": True}
     with pytest.raises(DriverError, match="before open"):
         drv.command(np.zeros(7))
+
+
+# -- the gripper ------------------------------------------------------------------------------------
+# Reference: the closed form of constant-speed fingers, x(t) = clip(x0 + v t, 0, 6800) (SDK units).
+FINGER_MAX = 6800.0
+SPEED = 4000.0  # the driver's default finger speed, units/s
+
+
+def _cycles(sim, drv, n, qdot=V_RAD_S, grip_at=None, grip=True):
+    """``n`` loop cycles (read, command, then the grip at cycle ``grip_at``, as hardware/loop.py does);
+    returns the joint angles and the simulated finger positions after each cycle."""
+    q, fingers = [], []
+    for i in range(n):
+        drv.read()
+        drv.command(qdot)
+        if i == grip_at:
+            drv.grip(grip)
+        q.append(sim.q_model_rad)
+        fingers.append(sim.fingers_api())
+    return np.array(q), np.array(fingers)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_grip_closes_then_opens_the_fingers_while_the_arm_stream_is_unchanged(backend):
+    # first the run without a grip (the C library has one state: the newest SimJaco2 owns it)
+    sim, drv = make(backend)
+    drv.open()
+    q_plain, f_plain = _cycles(sim, drv, 240)
+    np.testing.assert_array_equal(f_plain, 0.0)  # the simulated hand starts open and stays so
+    sim, drv = make(backend)
+    drv.open()
+    assert drv.finger_target is None and drv.gripper_closed is None
+    sent = sim.point_count()
+    q_grip, f_close = _cycles(sim, drv, 240, grip_at=9)  # grip after the 10th command
+    assert sim.point_count() == sent + 240  # one point per period, no extra point for the fingers
+    # the joints move exactly as without the grip (the fingers do not touch the arm's physics)
+    np.testing.assert_array_equal(q_grip, q_plain)
+    assert drv.gripper_closed and drv.finger_target == 6400.0
+    t = 0.01 * (np.arange(240) - 10)  # the first point with finger velocity is the 11th
+    expect = np.clip(SPEED * t, 0.0, FINGER_MAX)
+    assert np.all(np.abs(f_close - expect[:, None]) <= 1.0), f_close[[20, 60, 150], 0]
+    assert np.all(f_close[-1] == FINGER_MAX)  # closed within 6800 / 4000 = 1.7 s of the grip
+    np.testing.assert_array_equal(drv.fingers_api, f_close[-2])  # reported by GetAngularPosition
+    np.testing.assert_array_equal(sim.finger_point_units_s(), 0.0)  # drive over after 2.125 s
+    # and open again, from closed, at the same speed
+    _, f_open = _cycles(sim, drv, 200, qdot=np.zeros(7), grip_at=0, grip=False)
+    expect = np.clip(FINGER_MAX - SPEED * 0.01 * (np.arange(200) - 1), 0.0, FINGER_MAX)
+    assert np.all(np.abs(f_open - expect[:, None]) <= 1.0)
+    assert np.all(f_open[-1] == 0.0) and drv.gripper_closed is False and drv.finger_target == 0.0
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_stop_zeroes_the_finger_velocity(backend):
+    sim, drv = make(backend)
+    drv.open()
+    _cycles(sim, drv, 30, grip_at=0)
+    np.testing.assert_array_equal(sim.finger_point_units_s(), SPEED)
+    drv.stop()
+    np.testing.assert_array_equal(sim.finger_point_units_s(), 0.0)
+    assert drv.finger_velocity_units_s() == 0.0
+    held = sim.fingers_api()
+    assert 0.0 < held[0] < FINGER_MAX
+    sim.advance(0.2)
+    drv.read()
+    drv.command(np.zeros(7))  # after stop the points carry no finger motion until the next grip
+    sim.advance(0.2)
+    np.testing.assert_array_equal(sim.fingers_api(), held)
+    np.testing.assert_array_equal(sim.finger_point_units_s(), 0.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_grips_are_refused_and_send_nothing(backend):
+    sim, drv = make(backend)
+    with pytest.raises(DriverError, match="before open"):
+        drv.grip(True)
+    drv.open()
+    drv.command(V_RAD_S)
+    sent = sim.point_count()
+    for bad in (1, 0, 1.0, "close", None, np.array([True])):
+        with pytest.raises(InvalidParameter, match="closed"):
+            drv.grip(bad)
+    assert sim.point_count() == sent and drv.finger_target is None
+    drv.command(V_RAD_S)
+    np.testing.assert_array_equal(sim.finger_point_units_s(), 0.0)  # no finger drive was started
+    sim.set_error("GetAngularPosition", 2004)
+    assert "2004" in drv.read().fault
+    with pytest.raises(DriverError, match="faulted"):
+        drv.grip(True)
+    assert sim.point_count() == sent + 1 and drv.finger_target is None
+    sim.advance(1.0)
+    np.testing.assert_array_equal(sim.fingers_api(), 0.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulated_fingers_follow_the_sdk_rules(backend):
+    sim, _ = make(backend)
+    lib = sim.sdk
+    lib.init_api()
+    lib.start_control_api()
+    lib.set_angular_control()
+    sim.set_fingers_api([3000.0, 3000.0, 3000.0])
+    lib.send_basic_trajectory(k.angular_velocity_point(np.zeros(7), [-1000.0, 0.0, 2000.0]))
+    sim.advance(0.49)  # inside the watchdog: x = 3000 + v 0.49
+    np.testing.assert_allclose(sim.fingers_api(), [2510.0, 3000.0, 3980.0], atol=0.5)
+    sim.advance(0.5)  # one more period inside the 0.5 s watchdog, then the fingers stop with the arm
+    np.testing.assert_allclose(sim.fingers_api(), [2500.0, 3000.0, 4000.0], atol=0.5)
+    _, fingers = lib.get_angular_position_and_fingers()
+    np.testing.assert_array_equal(fingers, sim.fingers_api())
+    lib.send_basic_trajectory(k.angular_velocity_point(np.zeros(7), [-1e5, 0.0, 1e5]))
+    sim.advance(0.1)
+    np.testing.assert_array_equal(sim.fingers_api(), [0.0, 3000.0, FINGER_MAX])  # clamped to the range
+    sent = sim.point_count()
+    for fingers, mode in (([np.nan, 0, 0], k.VELOCITY_MODE), ([0, 0, 0], 5)):
+        point = k.angular_velocity_point(np.zeros(7), fingers)
+        point.Position.HandMode = mode
+        with pytest.raises(DriverError, match="SendBasicTrajectory returned 2100"):
+            lib.send_basic_trajectory(point)
+    assert sim.point_count() == sent

@@ -132,7 +132,11 @@ def test_cli_completes_the_pick_and_place_on_the_simulated_jaco2(tmp_path, capsy
     assert np.all((q >= lim.lower_rad) & (q <= lim.upper_rad))
     sent = table[[f"qdot_sent_rad_s_{j}" for j in range(7)]].to_numpy()
     assert np.all(np.abs(sent) <= lim.velocity_rad_s + 1e-12)
-    assert "zero command sent" in (tmp_path / "log.events.csv").read_text()
+    events = (tmp_path / "log.events.csv").read_text()
+    assert "zero command sent" in events
+    # the gripper closed at both grasps and opened at both placements, in that order
+    assert events.count("gripper closed") == 2 and events.count("gripper open") == 2
+    assert events.index("gripper closed") < events.index("gripper open")
 
 
 def test_object_poses_from_the_detector_stream_reach_the_mode_machine(setup):

@@ -7,7 +7,10 @@ Protocol (docs/jaco2-sdk.md gives each fact's public source):
              difference of successive readings (GetAngularVelocity is halved on some firmware)
     command: clamp |qdot| to the model's velocity limits, API deg/s, one SendBasicTrajectory with
              Position.Type = ANGULAR_VELOCITY, every period (10 ms: the arm's base loop is 100 Hz)
-    stop:    EraseAllTrajectories, then a zero-velocity point (never raises)
+    grip:    set the finger target (closed FINGER_CLOSED / open 0, SDK units); the next command points
+             carry finger velocity +-finger_speed (HandMode VELOCITY_MODE) for finger_drive_s, then
+             HAND_NOMOVEMENT again: one point per period, the arm's 100 Hz stream unchanged
+    stop:    EraseAllTrajectories, then a zero-velocity point, fingers HAND_NOMOVEMENT (never raises)
     close:   StopControlAPI, CloseAPI
 
 Velocity map (the derivative of jaco2_api's affine angle map with joint-1 sign ``s``):
@@ -28,11 +31,19 @@ import numpy as np
 
 from bcijax.errors import InvalidParameter
 from bcijax.hardware.driver import DriverError, JointState
-from bcijax.hardware.jaco2.sdk import KinovaSdk, angular_velocity_point
+from bcijax.hardware.jaco2.sdk import N_FINGERS, KinovaSdk, angular_velocity_point
 from bcijax.robots import arm_limits, load_model
 from bcijax.robots.jaco2_api import JACO2_JOINT1_SIGN, api_deg_to_model_rad
 
 N_JOINTS = 7
+
+#: SDK finger positions: 0 fully open; kinova-ros gives "0 to about 6800" (kinova_comm.cpp) and "a proper
+#: reference value ... 0 (fully-open) to 6400 (fully-close)" (README); the target of a closed grip.
+FINGER_OPEN = 0.0
+FINGER_CLOSED = 6400.0
+FINGER_RANGE = 6800.0
+#: Default finger speed, SDK units per second (no public statement of the hand's speed: an assumption).
+FINGER_SPEED_UNITS_S = 4000.0
 
 
 def model_rad_s_to_api_deg_s(qdot_model_rad_s: np.ndarray, joint1_sign: int = JACO2_JOINT1_SIGN):
@@ -54,6 +65,10 @@ class Jaco2Driver:
 
     ``velocity_limit_rad_s``: (7,) |qdot| bound, default the model's (``arm_limits``: 36 deg/s joints 1-4,
     48 deg/s joints 5-7). ``clock``: monotonic seconds (``time.monotonic``; the simulator's clock in sim).
+    ``finger_speed_units_s``: the finger velocity a grip sends, SDK units/s. The fingers are driven open
+    loop for ``finger_drive_s = 1.25 FINGER_RANGE / finger_speed_units_s`` (the whole range and a
+    margin, so a finger stopped by an object still closes on it and a reading that lacks the fingers
+    cannot stop it early).
     """
 
     name = "jaco2"
@@ -66,6 +81,7 @@ class Jaco2Driver:
         joint1_sign: int = JACO2_JOINT1_SIGN,
         velocity_limit_rad_s: np.ndarray | None = None,
         clock: Callable[[], float] = time.monotonic,
+        finger_speed_units_s: float = FINGER_SPEED_UNITS_S,
     ):
         if joint1_sign not in (1, -1):
             raise InvalidParameter("joint1_sign", joint1_sign, "must be +1 or -1")
@@ -76,7 +92,18 @@ class Jaco2Driver:
             raise InvalidParameter(
                 "velocity_limit_rad_s", velocity_limit_rad_s, "must be 7 finite positive speeds, rad/s"
             )
+        if not (isinstance(finger_speed_units_s, (int, float)) and 0 < finger_speed_units_s < np.inf):
+            raise InvalidParameter(
+                "finger_speed_units_s", finger_speed_units_s, "must be a finite speed > 0, SDK units/s"
+            )
         self.sdk, self.joint1_sign, self.velocity_limit_rad_s, self.clock = sdk, joint1_sign, limit, clock
+        self.finger_speed_units_s = float(finger_speed_units_s)
+        self.finger_drive_s = 1.25 * FINGER_RANGE / self.finger_speed_units_s
+        #: the finger target of the last grip, SDK units (None before any grip)
+        self.finger_target: float | None = None
+        #: (3,) finger positions of the last reading, SDK units (NaN before the first)
+        self.fingers_api = np.full(N_FINGERS, np.nan)
+        self._finger_v, self._finger_until = 0.0, -np.inf
         self.fault: str | None = None
         self._api_open = self._enabled = False
         self._last: JointState | None = None
@@ -109,11 +136,12 @@ class Jaco2Driver:
         """Measured joints (model convention); faults are reported in ``fault``, never raised."""
         t_s = float(self.clock())
         try:
-            q_api = self.sdk.get_angular_position()
+            q_api, fingers = self.sdk.get_angular_position_and_fingers()
         except DriverError as exc:
             return self._faulted(t_s, str(exc))
         if not np.all(np.isfinite(q_api)):
             return self._faulted(t_s, f"GetAngularPosition returned a non-finite angle: {q_api.tolist()}")
+        self.fingers_api = fingers
         q_rad = api_deg_to_model_rad(q_api, self.joint1_sign)
         qdot = np.zeros(N_JOINTS)
         if self._q_api_prev is not None and t_s > self._last.t_s:
@@ -147,15 +175,47 @@ class Jaco2Driver:
         if self.fault is not None:
             raise DriverError(f"Jaco2Driver is faulted, command refused: {self.fault}")
         qdot = np.clip(qdot, -self.velocity_limit_rad_s, self.velocity_limit_rad_s)
-        point = angular_velocity_point(model_rad_s_to_api_deg_s(qdot, self.joint1_sign))
+        fingers = self.finger_velocity_units_s()
+        point = angular_velocity_point(
+            model_rad_s_to_api_deg_s(qdot, self.joint1_sign), None if fingers == 0.0 else [fingers] * 3
+        )
         try:
             self.sdk.send_basic_trajectory(point)
         except DriverError as exc:
             self.fault = str(exc)
             raise
 
+    def grip(self, closed: bool) -> None:
+        """Close (``True``: target FINGER_CLOSED) or open (``False``: 0) the fingers.
+
+        Sends nothing itself: the next ``command`` points carry the finger velocity (``HandMode =
+        VELOCITY_MODE``, ``+-finger_speed_units_s`` on all three fingers) for ``finger_drive_s``, so the
+        arm still gets exactly one point per period. Raises :class:`InvalidParameter` unless ``closed``
+        is a bool, and :class:`DriverError` when the driver is not open or is faulted; in these cases
+        the finger target does not change."""
+        if not isinstance(closed, (bool, np.bool_)):
+            raise InvalidParameter("closed", closed, "must be a bool (True closes the gripper)")
+        if not self._enabled:
+            raise DriverError("Jaco2Driver.grip before open() (or after close())")
+        if self.fault is not None:
+            raise DriverError(f"Jaco2Driver is faulted, grip refused: {self.fault}")
+        self.finger_target = FINGER_CLOSED if closed else FINGER_OPEN
+        self._finger_v = self.finger_speed_units_s if closed else -self.finger_speed_units_s
+        self._finger_until = float(self.clock()) + self.finger_drive_s
+
+    @property
+    def gripper_closed(self) -> bool | None:
+        """The last grip command (None before any)."""
+        return None if self.finger_target is None else self.finger_target == FINGER_CLOSED
+
+    def finger_velocity_units_s(self) -> float:
+        """The finger velocity the next point carries, SDK units/s (0: HAND_NOMOVEMENT)."""
+        return self._finger_v if float(self.clock()) < self._finger_until else 0.0
+
     def stop(self) -> None:
-        """Flush the arm's trajectory FIFO and send a zero-velocity point; errors become ``fault``."""
+        """Flush the arm's trajectory FIFO and send a zero-velocity point (fingers HAND_NOMOVEMENT:
+        zero finger velocity, and no more finger drive); errors become ``fault``."""
+        self._finger_v, self._finger_until = 0.0, -np.inf
         if not self._api_open:
             return
         for step in (self.sdk.erase_all_trajectories, self._send_zero):

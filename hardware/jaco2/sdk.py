@@ -54,6 +54,7 @@ POSITION_MODE = 1
 VELOCITY_MODE = 2
 
 N_ACTUATORS = 7
+N_FINGERS = 3
 
 
 class AngularInfo(ctypes.Structure):
@@ -134,14 +135,27 @@ def angular_info_to_array(info: AngularInfo) -> np.ndarray:
     return np.array([getattr(info, f"Actuator{i}") for i in range(1, N_ACTUATORS + 1)], np.float64)
 
 
-def angular_velocity_point(qdot_api_deg_s: np.ndarray) -> TrajectoryPoint:
+def fingers_to_array(fingers: FingersPosition) -> np.ndarray:
+    """(3,) float64 copy of ``Finger1..3``."""
+    return np.array([getattr(fingers, f"Finger{i}") for i in range(1, N_FINGERS + 1)], np.float64)
+
+
+def angular_velocity_point(qdot_api_deg_s: np.ndarray, finger_velocity=None) -> TrajectoryPoint:
     """A zeroed ``TrajectoryPoint`` (as kinova-ros ``setJointVelocities`` builds it) with
-    ``Position.Type = ANGULAR_VELOCITY``, ``HandMode = HAND_NOMOVEMENT`` and the (7,) API deg/s."""
+    ``Position.Type = ANGULAR_VELOCITY`` and the (7,) API deg/s in ``Position.Actuators``.
+
+    ``finger_velocity``: None (``HandMode = HAND_NOMOVEMENT``, fingers zero: they do not move) or (3,)
+    finger velocities in finger position units per second (``HandMode = VELOCITY_MODE``, the values in
+    ``Position.Fingers``; see docs/jaco2-sdk.md on what the arm makes of them)."""
     point = TrajectoryPoint()  # ctypes zero-fills
     point.Position.Type = ANGULAR_VELOCITY
     point.Position.HandMode = HAND_NOMOVEMENT
     for i, v in enumerate(np.asarray(qdot_api_deg_s, np.float64), start=1):
         setattr(point.Position.Actuators, f"Actuator{i}", float(v))
+    if finger_velocity is not None:
+        point.Position.HandMode = VELOCITY_MODE
+        for i, v in enumerate(np.asarray(finger_velocity, np.float64), start=1):
+            setattr(point.Position.Fingers, f"Finger{i}", float(v))
     return point
 
 
@@ -213,6 +227,13 @@ class KinovaSdk:
     def get_angular_position(self) -> np.ndarray:
         """(7,) measured joint angles, API convention, deg."""
         return self._get("GetAngularPosition")
+
+    def get_angular_position_and_fingers(self) -> tuple[np.ndarray, np.ndarray]:
+        """One ``GetAngularPosition``: (7,) joint angles, API deg, and (3,) finger positions, SDK units
+        (0 open, about 6800 closed)."""
+        out = AngularPosition()
+        self.call("GetAngularPosition", ctypes.byref(out))
+        return angular_info_to_array(out.Actuators), fingers_to_array(out.Fingers)
 
     def get_angular_command(self) -> np.ndarray:
         """(7,) the command the arm is executing (deg/s in angular-velocity control)."""

@@ -14,8 +14,13 @@ Time is simulated and advanced deterministically: each ``GetAngularPosition`` fi
 period (10 ms) of physics under the command in force (``auto_step``), and :meth:`SimJaco2.advance` runs
 any number of periods without a reading. The command in force is the last angular-velocity point,
 clamped to the model's joint speed limits, or zero once no point has arrived for ``watchdog_s`` (0.5 s).
-Physics: the model's velocity actuators (``ctrl`` = joint velocity, model convention, rad/s; kv 20 and 5)
-with gravity compensated on every body (``body_gravcomp = 1``), as the arm's base compensates gravity.
+The fingers (three, SDK units: 0 open to :data:`FINGER_MAX` closed, start open) live only in the
+simulator's state, because the MuJoCo ``jaco2`` model has no finger joints: each period they move by the
+finger velocities (units/s) of the command in force (``HandMode`` VELOCITY_MODE or POSITION_MODE in an
+angular-velocity point; HAND_NOMOVEMENT: still), clamped to the range; ``GetAngularPosition`` reports
+them in ``Fingers``. Physics: the model's velocity actuators (``ctrl`` = joint velocity, model
+convention, rad/s; kv 20 and 5) with gravity compensated on every body (``body_gravcomp = 1``), as
+the arm's base compensates gravity.
 The C library keeps one state per process: the newest :class:`SimJaco2` owns it.
 """
 
@@ -42,6 +47,11 @@ _SOURCE = Path(__file__).with_name("sim_sdk.c")
 N = 7
 _F7 = ctypes.c_float * N
 _PF = ctypes.POINTER(ctypes.c_float)
+_F3 = ctypes.c_float * 3
+
+#: finger position of a fully closed hand in the simulator, SDK units (kinova-ros ``kinova_comm.cpp``:
+#: "from 0 to about 6800"); the fingers are clamped to [0, FINGER_MAX].
+FINGER_MAX = 6800.0
 
 #: physics hook: (dt_s, command deg/s [7], angles deg [7] in/out, velocities deg/s [7] out) -> 0 if ok
 STEP_HOOK = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double, _PF, _PF, _PF)
@@ -58,6 +68,9 @@ SIM_FUNCTIONS: dict[str, tuple] = {
     "SimFlags": (ctypes.c_int, ()),
     "SimLastPoint": (None, (_PF,)),
     "SimSetError": (ctypes.c_int, (ctypes.c_char_p, ctypes.c_int)),
+    "SimFingers": (None, (_PF,)),
+    "SimFingerPoint": (None, (_PF,)),
+    "SimSetFingers": (None, (_PF,)),
 }
 _LAYOUT_FUNCTIONS = {
     "SimLayoutCount": (ctypes.c_int, ()),
@@ -112,6 +125,8 @@ class _PySimState:
         self.angles = np.zeros(N, np.float32)
         self.velocities = np.zeros(N, np.float32)
         self.point = np.zeros(N, np.float32)
+        self.fingers = np.zeros(3, np.float32)  # SDK units, open
+        self.finger_point = np.zeros(3, np.float32)  # units/s
         self.limits = np.array([36, 36, 36, 36, 48, 48, 48], np.float32)
         self.now, self.point_t, self.watchdog, self.period = 0.0, -1e300, 0.5, 0.01
         self.n_points = self.n_erase = 0
@@ -147,7 +162,7 @@ class _PySimState:
     def EraseAllTrajectories(self):
         code = self._guard("EraseAllTrajectories")
         if code == NO_ERROR_KINOVA:
-            self.point[:], self.point_t = 0.0, -1e300
+            self.point[:], self.finger_point[:], self.point_t = 0.0, 0.0, -1e300
             self.n_erase += 1
         return code
 
@@ -158,7 +173,16 @@ class _PySimState:
         v = angular_info_to_array(p.Position.Actuators).astype(np.float32)
         if p.Position.Type != 8 or not np.all(np.isfinite(v)):
             return 2100
+        f = np.zeros(3, np.float32)
+        if p.Position.HandMode in (1, 2):  # POSITION_MODE, VELOCITY_MODE: finger velocities, units/s
+            f = np.array([p.Position.Fingers.Finger1, p.Position.Fingers.Finger2,
+                          p.Position.Fingers.Finger3], np.float32)  # fmt: skip
+            if not np.all(np.isfinite(f)):
+                return 2100
+        elif p.Position.HandMode != 0:
+            return 2100
         if self.control:
+            self.finger_point[:] = f
             self.point[:] = np.clip(v, -self.limits, self.limits)
             self.point_t = self.now
             self.n_points += 1
@@ -166,30 +190,38 @@ class _PySimState:
 
     SendAdvanceTrajectory = SendBasicTrajectory
 
+    def _fresh(self):
+        return self.control and self.angular and (self.now - self.point_t) < self.watchdog - 1e-9
+
     def _command(self):
-        fresh = self.control and self.angular and (self.now - self.point_t) < self.watchdog - 1e-9
-        return self.point.copy() if fresh else np.zeros(N, np.float32)
+        return self.point.copy() if self._fresh() else np.zeros(N, np.float32)
 
     def SimStep(self, dt):
+        fresh = self._fresh()
         if self.hook is not None:
             angles, vel = _F7(*self.angles), _F7()
             if self.hook(dt, _F7(*self._command()), angles, vel) != 0:
                 return 666
             self.angles[:], self.velocities[:] = angles, vel
+        if fresh:  # float32 arithmetic, as in C
+            moved = self.fingers + (self.finger_point.astype(np.float64) * dt).astype(np.float32)
+            self.fingers[:] = np.clip(moved, np.float32(0.0), np.float32(FINGER_MAX))
         self.now += dt
         return NO_ERROR_KINOVA
 
-    def _fill(self, out, values):
+    def _fill(self, out, values, fingers=(0.0, 0.0, 0.0)):
         ctypes.memset(out, 0, ctypes.sizeof(out.contents))
         for i, v in enumerate(values, start=1):
             setattr(out.contents.Actuators, f"Actuator{i}", float(v))
+        for i, v in enumerate(fingers, start=1):
+            setattr(out.contents.Fingers, f"Finger{i}", float(v))
         return NO_ERROR_KINOVA
 
     def GetAngularPosition(self, out):
         code = self._guard("GetAngularPosition")
         if code == NO_ERROR_KINOVA and self.auto_step:
             code = self.SimStep(self.period)
-        return self._fill(out, self.angles) if code == NO_ERROR_KINOVA else code
+        return self._fill(out, self.angles, self.fingers) if code == NO_ERROR_KINOVA else code
 
     def GetAngularCommand(self, out):
         code = self._guard("GetAngularCommand")
@@ -225,6 +257,17 @@ class _PySimState:
     def SimLastPoint(self, out):
         for i in range(N):
             out[i] = float(self.point[i])
+
+    def SimFingers(self, out):
+        for i in range(3):
+            out[i] = float(self.fingers[i])
+
+    def SimFingerPoint(self, out):
+        for i in range(3):
+            out[i] = float(self.finger_point[i])
+
+    def SimSetFingers(self, f):
+        self.fingers[:] = f[:3]
 
     def SimSetError(self, name, code):
         key = name.decode()
@@ -352,6 +395,22 @@ class SimJaco2:
         out = _F7()
         self.lib.SimLastPoint(out)
         return np.array(out, np.float64)
+
+    def fingers_api(self) -> np.ndarray:
+        """(3,) the simulated finger positions, SDK units (0 open, :data:`FINGER_MAX` closed)."""
+        out = _F3()
+        self.lib.SimFingers(out)
+        return np.array(out, np.float64)
+
+    def finger_point_units_s(self) -> np.ndarray:
+        """(3,) the finger velocities of the last accepted point, units/s (0 for HAND_NOMOVEMENT)."""
+        out = _F3()
+        self.lib.SimFingerPoint(out)
+        return np.array(out, np.float64)
+
+    def set_fingers_api(self, fingers) -> None:
+        """Overwrite the simulated finger positions (SDK units; not clamped here)."""
+        self.lib.SimSetFingers(_F3(*np.asarray(fingers, np.float64)))
 
     def point_count(self) -> int:
         return int(self.lib.SimPointCount())

@@ -7,7 +7,9 @@
  * KinovaTypes.h (Kinovarobotics/kinova-ros); enums are passed as int.
  *
  * State kept here: joint angles (API deg), the last angular-velocity point (API deg/s, clamped to the
- * speed limits) and the simulated time it arrived. Time only moves in SimStep(dt): it takes the command
+ * speed limits) and the simulated time it arrived, and the three finger positions (SDK units, 0 open to
+ * FINGER_MAX closed) with the finger velocities (units/s) of that point. The MuJoCo model has no finger
+ * joints: the fingers exist only here, integrated in SimStep and clamped to [0, FINGER_MAX]. Time only moves in SimStep(dt): it takes the command
  * in force (zero once no point has arrived for the watchdog time, 0.5 s by default), hands it to the
  * physics hook (Python steps MuJoCo C and writes back angles and velocities), then advances the clock.
  * GetAngularPosition first performs one SimStep of the control period when auto-stepping is on.
@@ -22,6 +24,11 @@
 #define ERROR_API_NOT_INITIALIZED 2101
 #define ANGULAR_VELOCITY 8
 #define N_ACT 7
+#define N_FING 3
+#define HAND_NOMOVEMENT_V 0
+#define POSITION_MODE_V 1
+#define VELOCITY_MODE_V 2
+#define FINGER_MAX 6800.0f /* kinova-ros kinova_comm.cpp: finger positions "from 0 to about 6800" */
 
 typedef struct { float Actuator1, Actuator2, Actuator3, Actuator4, Actuator5, Actuator6, Actuator7; } AngularInfo;
 typedef struct { float X, Y, Z, ThetaX, ThetaY, ThetaZ; } CartesianInfo;
@@ -62,6 +69,7 @@ static int forced_error[F_COUNT];
 static int api_open, control_on, angular_mode, auto_step = 1;
 static float angles_deg[N_ACT], velocities_deg_s[N_ACT], point_deg_s[N_ACT];
 static float limit_deg_s[N_ACT] = {36, 36, 36, 36, 48, 48, 48};
+static float fingers_pos[N_FING], finger_point[N_FING];
 static double now_s, point_t_s = -1e300, watchdog_s = 0.5, period_s = 0.01;
 static long n_points, n_erase;
 static StepHook hook;
@@ -75,13 +83,18 @@ static int guard(int f) {
     return NO_ERROR_KINOVA;
 }
 
-static void command_now(float *out) {
+static int fresh_now(void) {
     /* the watchdog: no point for watchdog_s (1e-9 s tolerance for the float clock) -> zero velocity */
-    int fresh = control_on && angular_mode && (now_s - point_t_s) < watchdog_s - 1e-9;
+    return control_on && angular_mode && (now_s - point_t_s) < watchdog_s - 1e-9;
+}
+
+static void command_now(float *out) {
+    int fresh = fresh_now();
     for (int i = 0; i < N_ACT; i++) out[i] = fresh ? point_deg_s[i] : 0.0f;
 }
 
-static void record_point(const float *v) {
+static void record_point(const float *v, const float *fingers) {
+    memcpy(finger_point, fingers, sizeof finger_point);
     for (int i = 0; i < N_ACT; i++) {
         float c = v[i];
         point_deg_s[i] = c > limit_deg_s[i] ? limit_deg_s[i] : (c < -limit_deg_s[i] ? -limit_deg_s[i] : c);
@@ -100,20 +113,31 @@ int EraseAllTrajectories(void) {
     int r = guard(F_ERASE);
     if (r != NO_ERROR_KINOVA) return r;
     memset(point_deg_s, 0, sizeof point_deg_s);
+    memset(finger_point, 0, sizeof finger_point);
     point_t_s = -1e300;
     n_erase++;
     return r;
 }
 
 int SendBasicTrajectory(TrajectoryPoint p) {
-    float v[N_ACT];
+    float v[N_ACT], f[N_FING] = {0, 0, 0};
     int r = guard(F_SEND);
     if (r != NO_ERROR_KINOVA) return r;
     if (p.Position.Type != ANGULAR_VELOCITY) return ERROR_INVALID_PARAM; /* the only type simulated */
     to_array(&p.Position.Actuators, v);
     for (int i = 0; i < N_ACT; i++)
         if (!isfinite(v[i])) return ERROR_INVALID_PARAM;
-    if (control_on) record_point(v); /* after StopControlAPI the arm ignores API commands */
+    /* in a velocity point the fingers move by velocity (units/s) in POSITION_MODE and VELOCITY_MODE
+       alike (kinova-ros kinova_arm.cpp: "If the arm moves in velocity, the fingers will too");
+       HAND_NOMOVEMENT: they do not move */
+    if (p.Position.HandMode == POSITION_MODE_V || p.Position.HandMode == VELOCITY_MODE_V) {
+        memcpy(f, &p.Position.Fingers, sizeof f);
+        for (int i = 0; i < N_FING; i++)
+            if (!isfinite(f[i])) return ERROR_INVALID_PARAM;
+    } else if (p.Position.HandMode != HAND_NOMOVEMENT_V) {
+        return ERROR_INVALID_PARAM; /* the finger-count modes are not simulated */
+    }
+    if (control_on) record_point(v, f); /* after StopControlAPI the arm ignores API commands */
     return r;
 }
 
@@ -121,8 +145,13 @@ int SendAdvanceTrajectory(TrajectoryPoint p) { return SendBasicTrajectory(p); }
 
 int SimStep(double dt_s) {
     float cmd[N_ACT];
+    int fresh = fresh_now();
     command_now(cmd);
     if (hook && hook(dt_s, cmd, angles_deg, velocities_deg_s) != 0) return UNKNOWN_ERROR;
+    for (int i = 0; fresh && i < N_FING; i++) {
+        float x = fingers_pos[i] + (float)(finger_point[i] * dt_s);
+        fingers_pos[i] = x < 0.0f ? 0.0f : (x > FINGER_MAX ? FINGER_MAX : x);
+    }
     now_s += dt_s;
     return NO_ERROR_KINOVA;
 }
@@ -133,6 +162,7 @@ int GetAngularPosition(AngularPosition *out) {
     if (auto_step && (r = SimStep(period_s)) != NO_ERROR_KINOVA) return r;
     memset(out, 0, sizeof *out);
     from_array(angles_deg, &out->Actuators);
+    memcpy(&out->Fingers, fingers_pos, sizeof fingers_pos);
     return NO_ERROR_KINOVA;
 }
 
@@ -160,6 +190,8 @@ void SimReset(const float *angles, const float *limits, double watchdog, double 
     memcpy(limit_deg_s, limits, sizeof limit_deg_s);
     memset(velocities_deg_s, 0, sizeof velocities_deg_s);
     memset(point_deg_s, 0, sizeof point_deg_s);
+    memset(fingers_pos, 0, sizeof fingers_pos); /* the fingers start open */
+    memset(finger_point, 0, sizeof finger_point);
     memset(forced_error, 0, sizeof forced_error);
     watchdog_s = watchdog;
     period_s = period;
@@ -176,6 +208,9 @@ long SimPointCount(void) { return n_points; }
 long SimEraseCount(void) { return n_erase; }
 int SimFlags(void) { return api_open | (control_on << 1) | (angular_mode << 2); } /* 1 API, 2 control, 4 angular */
 void SimLastPoint(float *out) { memcpy(out, point_deg_s, sizeof point_deg_s); }
+void SimFingers(float *out) { memcpy(out, fingers_pos, sizeof fingers_pos); }          /* SDK units */
+void SimFingerPoint(float *out) { memcpy(out, finger_point, sizeof finger_point); }    /* units/s */
+void SimSetFingers(const float *f) { memcpy(fingers_pos, f, sizeof fingers_pos); }
 
 int SimSetError(const char *name, int code) {
     for (int f = 0; f < F_COUNT; f++)
