@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     except BcijaxError as exc:
         print(f"bcijax robot: error: {exc}", file=sys.stderr)
         return 2
-    done = summary.get("completed", summary.get("done"))
+    done = summary.get("completed", summary.get("converged"))  # the task done: placed, or a goal inferred
     return 0 if summary["stop"] == "done" and done else 1
 
 

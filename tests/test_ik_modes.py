@@ -360,8 +360,10 @@ def test_zero_hysteresis_ignores_the_previous_mode(steps):
             np.testing.assert_array_equal(step(*args, prev).active, base.active)
             # the same mode, so the same command up to rounding: the programs with and without a
             # previous output are compiled apart (bit-equal at XLA's default optimisation; at the test
-            # suite's level 0 they differ by up to 3e-6 rad/s near the limits, measured)
-            np.testing.assert_allclose(step(*args, prev).qdot, base.qdot, rtol=0, atol=1e-5)
+            # suite's level 0 they differ near the limits, where the solve amplifies rounding: measured
+            # 3e-6 rad/s on the 2026-12-21 VM, 2.4e-5 rad/s on an AVX2-only EPYC VM on 2026-12-24, with
+            # the same code and pins; the code the CPU runs depends on its instruction set)
+            np.testing.assert_allclose(step(*args, prev).qdot, base.qdot, rtol=0, atol=1e-4)
 
 
 def test_batch_last_fast_path_selects_each_arms_mode(steps):

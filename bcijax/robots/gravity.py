@@ -3,8 +3,7 @@ the arm still against gravity (MuJoCo's ``qfrc_bias`` at rest; Pinocchio's ``rne
 
 For moving bodies ``i`` of mass ``m_i`` with centre of mass ``c_i(q)`` and the gravity vector ``g``
 (``model.opt.gravity``, m/s^2), the potential energy is ``U(q) = -sum_i m_i g . c_i(q)`` and the
-holding torque is its gradient (e.g. Siciliano et al., *Robotics: Modelling, Planning and Control*,
-2009, eq. 7.15, 7.37)::
+holding torque is its gradient (the gravity term of the manipulator's equations of motion)::
 
     tau_g(q) = dU/dq = sum_i m_i J_com_i(q)^T (-g)                                        (N m)
 

@@ -129,6 +129,7 @@ class WamErrPApp:
         self.invalid_samples = 0
         centre = (self.n // 2) * self.n + self.n // 2
         self._moves = [(self.targets[centre], self.targets[self.start], "first")]
+        self._moves_done = -1
         self._start_move(now_s)
         self.qdot = np.zeros(7)
         self.next_s: float | None = None
@@ -140,7 +141,7 @@ class WamErrPApp:
 
     def _start_move(self, now_s: float) -> None:
         self._from, self._to, self._kind = self._moves.pop(0)
-        self._k, self._moves_done = 0, getattr(self, "_moves_done", -1) + 1
+        self._k, self._moves_done = 0, self._moves_done + 1
         self.phase = "move" if self._kind in ("first", "action") else "final"
 
     @property
