@@ -316,3 +316,19 @@ def test_simulated_fingers_follow_the_sdk_rules(backend):
         with pytest.raises(DriverError, match="SendBasicTrajectory returned 2100"):
             lib.send_basic_trajectory(point)
     assert sim.point_count() == sent
+
+
+def test_a_driver_keeps_its_simulator_alive():
+    """The simulator's physics hook is a ctypes callback: a driver that outlives the SimJaco2 object it
+    came from must not call a freed callback (it segfaulted before the SDK held the simulator)."""
+    import gc
+
+    from bcijax.hardware.jaco2.driver import Jaco2Driver
+    from bcijax.hardware.jaco2.sim import SimJaco2
+
+    driver = Jaco2Driver(SimJaco2(backend="auto").sdk, clock=iter(np.arange(1.0, 100.0, 0.01)).__next__)
+    gc.collect()
+    state = driver.open()
+    driver.command(np.full(7, 0.1))
+    assert driver.read().fault is None and state.fault is None
+    driver.close()

@@ -354,6 +354,7 @@ class SimJaco2:
         limits = np.rad2deg(arm_limits(self.model).velocity_rad_s)
         self.hook_error: BaseException | None = None
         self._hook = STEP_HOOK(self._physics)  # keep a reference while the library may call it
+        self.sdk.simulator = self  # the SDK a driver holds keeps the simulator (and its hook) alive
         self.lib.SimReset(_F7(*model_rad_to_api_deg(q0, joint1_sign)), _F7(*limits), watchdog_s,
                           self.period_s, int(auto_step))  # fmt: skip
         self.lib.SimSetHook(self._hook)
