@@ -1,9 +1,10 @@
 """Replay recorded classifier output through a filter, one sample per classifier period.
 
-The first piece of the real-time loop: :class:`FilterLoop` compiles a filter's ``step`` once and calls
-it per sample, holding the state between calls (no retrace, fixed shapes and dtype). A recorded file is
-validated as a whole before replay (:func:`load_probabilities`); a live sample that is not a
-probability vector gives no command and ``invalid = True``, as inside every filter.
+A filter-only replay (the robot loop, :mod:`bcijax.hardware.robot`, runs the whole task):
+:class:`FilterLoop` compiles a filter's ``step`` once, when it is built, and calls it per sample, holding
+the state between calls (no retrace, fixed shapes and dtype). A recorded file is validated as a whole
+before replay (:func:`load_probabilities`); a live sample that is not a probability vector gives no
+command and ``invalid = True``, as inside every filter.
 
     bcijax replay recording.csv [--filter cascade|argmax|smoothing] [--params FILE] [--realtime]
                                 [--out f.csv]
@@ -62,6 +63,11 @@ class FilterLoop:
         self._state = filt.init(params)
         floats = [leaf.dtype for leaf in jax.tree.leaves(params) if np.issubdtype(leaf.dtype, np.floating)]
         self._dtype = np.dtype(floats[0])  # the samples take the parameters' float dtype: no retrace
+        # compile now, on a sample of the right shape and dtype (its output is discarded), so that the
+        # first real sample does not wait for the compiler and a paced replay does not start late
+        jax.block_until_ready(
+            self._step(self.params, self._state, np.full(n_classes, 1 / n_classes, self._dtype))
+        )
 
     def push(self, x: np.ndarray) -> Any:
         """Filter one classifier output ``x`` (n_classes,); returns the step output with NumPy leaves.

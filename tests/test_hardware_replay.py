@@ -19,6 +19,7 @@ def test_loop_matches_scan_and_compiles_once():
     probs = recording()
     params = cascade_params()
     loop = FilterLoop(cascade_filter, params)
+    assert loop.compilations() == 1  # compiled when built: the first sample does not wait for it
     pushed = [loop.push(x) for x in probs]
     _, expected = run(cascade_filter, params, jnp.asarray(probs, jnp.float32))
     np.testing.assert_array_equal([o.command for o in pushed], expected.command)
