@@ -11,8 +11,11 @@ its ``jnt_range`` by more than :data:`TOLERANCE_RAD`, a velocity over its actuat
 more than :data:`TOLERANCE_RAD` per second, or any arm geom more than :data:`TOLERANCE_M` into the table
 (the bottle, which the gripper grasps and carries, is not an obstacle here).
 
-Reported: execution times of the completed runs (mean, std, median, 95% CI of the mean), the failure
-rate (Wilson 95% CI) and its causes, aborts per run, next to the seed's Table I (10 runs each). A sweep
+Reported: execution times of the completed runs (mean, std, median, 95% CI of the mean); the same
+times as censored data, every unsuccessful run censored at 120 s (the Kaplan-Meier median and the
+restricted mean up to 120 s, with 95% CIs: :func:`censored_times`), for ours and for the seed's 10 runs;
+the failure rate (Wilson 95% CI) and its causes, aborts per run, next to the seed's Table I (10 runs
+each). A sweep
 over the user's accuracy (``trials // 5`` runs per point; ``trials`` below 100) shows what kind of user
 the seed's numbers imply. The default size is :data:`~bcijax.papers.gillini.TABLE1_TRIALS` runs per
 condition (the main job); ``--trials 1000`` is the full study (docs/pick-place.md).
@@ -33,6 +36,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from bcijax import survival
 from bcijax.papers import gillini
 from bcijax.robots import load_model
 from bcijax.sim import arm_check, pick_place_setup, pick_place_trial
@@ -150,8 +154,36 @@ def trials_tables(
     return table.iloc[:trials].reset_index(drop=True), table.iloc[trials:].reset_index(drop=True)
 
 
+def censored_times(time_s, ok, limit_s: float = gillini.TIME_LIMIT_S) -> dict:
+    """Survival statistics of the execution times (:mod:`bcijax.survival`): every run that did not
+    succeed counts as censored at the time limit (it did not finish within it). The Kaplan-Meier median
+    and the restricted mean up to the limit, each with its 95% CI; unlike the mean over the successful
+    runs, neither leaves out the runs that time out."""
+    ok = np.asarray(ok, bool)
+    capped = np.where(ok, np.asarray(time_s, np.float64), limit_s)
+    median = survival.median(capped, ok)
+    mean = survival.restricted_mean(capped, ok, limit_s)
+    return {
+        "time_km_median_s": median.value,
+        "time_km_median_lo_s": median.lo,
+        "time_km_median_hi_s": median.hi,
+        "time_restricted_mean_s": mean.value,
+        "time_restricted_mean_lo_s": mean.lo,
+        "time_restricted_mean_hi_s": mean.hi,
+    }
+
+
+def seed_row(filter: str) -> dict:
+    """Table I's row for ``filter`` with the same censored statistics as ours."""
+    runs = gillini.TABLE1_TIMES_S[filter]
+    ok = [r is not None for r in runs]
+    times = [gillini.TIME_LIMIT_S if r is None else float(r) for r in runs]
+    return {**gillini.table1_row(filter), **censored_times(times, ok)}
+
+
 def summarise(table: pd.DataFrame) -> dict:
-    """Times of the successful runs and the failure rate with its causes, for one condition."""
+    """Times of the successful runs, their censored statistics, and the failure rate with its causes, for
+    one condition."""
     n = len(table)
     ok = table.completed & ~table.safety_violated & ~table.object_lost
     times = table.loc[ok, "time_s"].to_numpy()
@@ -159,6 +191,7 @@ def summarise(table: pd.DataFrame) -> dict:
     failed = proportion_ci(int(n - len(times)), n)
     return {
         "runs": n,
+        **censored_times(table.time_s.to_numpy(), ok.to_numpy()),
         "time_mean_s": t.mean,
         "time_mean_lo_s": t.lo,
         "time_mean_hi_s": t.hi,
@@ -196,7 +229,7 @@ def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinem
     rows = []
     for f in FILTERS:
         rows.append({"source": "bcijax", "filter": f, "accuracy": main_accuracy, **summarise(tables[f][0])})
-        rows.append({"source": "seed Table I", "filter": f, "accuracy": np.nan, **gillini.table1_row(f)})
+        rows.append({"source": "seed Table I", "filter": f, "accuracy": np.nan, **seed_row(f)})
     summary = pd.DataFrame(rows)
     save_table(summary, out, "table1_summary")
 
@@ -214,6 +247,8 @@ def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinem
     ours = summary[summary.source == "bcijax"].set_index("filter")
     parts = [
         f"{f}: {ours.loc[f, 'time_mean_s']:.0f} +/- {ours.loc[f, 'time_std_s']:.0f} s, "
+        f"restricted mean {ours.loc[f, 'time_restricted_mean_s']:.0f} s "
+        f"(seed {seed_row(f)['time_restricted_mean_s']:.0f} s), "
         f"failed {ours.loc[f, 'failure_rate']:.0%} ({ours.loc[f, 'timeouts']:.0f} over 120 s, "
         f"{ours.loc[f, 'failed_grasps']:.0f} failed grasps, {ours.loc[f, 'safety_failures']:.0f} unsafe by "
         f"MuJoCo, worst {ours.loc[f, 'worst_penetration_m'] * 1e3:.1f} mm into the table"

@@ -205,6 +205,17 @@ def test_table1_reports_ours_next_to_the_seed(tmp_path):
         assert (row.failure_lo, row.failure_hi) == pytest.approx(
             (max(0, centre - half), min(1, centre + half))
         )
+        # censored times: every unsuccessful run counts 120 s, so the restricted mean is their plain mean
+        ok = mine.completed & ~mine.safety_violated & ~mine.object_lost
+        capped = np.where(ok, mine.time_s, 120.0)
+        assert row.time_restricted_mean_s == pytest.approx(capped.mean())
+        # Kaplan-Meier with every censoring at the end: the 4th of 8 completion times (inf if fewer)
+        done = np.sort(mine.time_s[ok])
+        assert row.time_km_median_s == (done[3] if len(done) >= 4 else np.inf)
+    # the seed's rows by hand: (108 + 110 + 112 + 113 + 115 + 117 + 4 x 120) / 10, the 5th completion
+    seed = summary.loc["seed Table I"]
+    assert seed.loc["argmax", "time_restricted_mean_s"] == pytest.approx(115.5)
+    assert seed.loc["argmax", "time_km_median_s"] == 115 and seed.loc["cascade", "time_km_median_s"] == 79
     sweep = pd.read_csv(tmp_path / "table1_accuracy_sweep.csv")
     assert len(sweep) == 10 and set(sweep["filter"]) == {"cascade", "argmax"}
     assert len(trials) == 16 and (trials.time_s[trials.completed] <= 120).all()
