@@ -81,7 +81,6 @@ class WamErrPApp:
             wam_reach.start_configuration(self.reach) if q_start_rad is None else q_start_rad, np.float64
         )
         self.start_tol_rad = float(start_tol_rad)
-        G = config.n_goals
         i32 = jnp.int32(0)
         post = online.uniform_posterior(config, self.dtype)
         self._post0 = np.asarray(post)
@@ -106,7 +105,6 @@ class WamErrPApp:
             "p_ref_m": 3,
             "p_pointer_m": 3,
         }
-        self._G = G
 
     def compiled(self) -> dict[str, object]:
         """The ahead-of-time compiled executables the loop calls."""
@@ -130,7 +128,7 @@ class WamErrPApp:
         centre = (self.n // 2) * self.n + self.n // 2
         self._moves = [(self.targets[centre], self.targets[self.start], "first")]
         self._moves_done = -1
-        self._start_move(now_s)
+        self._start_move()
         self.qdot = np.zeros(7)
         self.next_s: float | None = None
         self.done = False
@@ -139,7 +137,7 @@ class WamErrPApp:
         self._newest: float | None = None
         self._row = dict(step=False, p_ref=np.zeros(3), p_ptr=np.zeros(3))
 
-    def _start_move(self, now_s: float) -> None:
+    def _start_move(self) -> None:
         self._from, self._to, self._kind = self._moves.pop(0)
         self._k, self._moves_done = 0, self._moves_done + 1
         self.phase = "move" if self._kind in ("first", "action") else "final"
@@ -172,7 +170,7 @@ class WamErrPApp:
         if now_s + _EPS_S < self.next_s:
             return self.qdot
         if self.phase == "wait" and self.t in self.scores:
-            self._observe_score(now_s)
+            self._observe_score()
         q = np.asarray(state.q_rad, self.dtype)[None]
         k = np.asarray(self._k, self.dtype)
         t0 = np.asarray(self._moves_done * self.steps * self.period_s, self.dtype)
@@ -189,19 +187,19 @@ class WamErrPApp:
         if self._kind == "action":
             self.phase, self._wait_since = "wait", now_s  # hold at the cell (the profile rests at p_to)
         elif self._kind == "first":
-            self._next_action(now_s)
+            self._next_action()
         elif self._moves:
-            self._start_move(now_s)
+            self._start_move()
         else:
             self.phase, self.done = "done", True
 
-    def _next_action(self, now_s: float) -> None:
+    def _next_action(self) -> None:
         if self.converged or self.t >= self.config.max_actions:
             last = self.targets[self.state]
             back = last - np.array([float(self.reach.back_off_m), 0.0, 0.0], last.dtype)
             goal = self.targets[self.inferred]
             self._moves = [(last, back, "back"), (back, goal, "goal")]
-            self._start_move(now_s)
+            self._start_move()
             return
         i32 = np.int32
         a = int(
@@ -210,9 +208,9 @@ class WamErrPApp:
         nxt = int(self.next_state[self.state, a])
         self.actions.append(a)
         self._moves = [(self.targets[self.state], self.targets[nxt], "action")]
-        self._start_move(now_s)
+        self._start_move()
 
-    def _observe_score(self, now_s: float) -> None:
+    def _observe_score(self) -> None:
         p_correct = np.asarray(1.0 - self.scores.pop(self.t), self.dtype)
         s, a = np.int32(self.state), np.int32(self.actions[-1])
         state, post, conv, _ = self._observe(self.inference, self.tabs, s, a, self.log_post, p_correct)
@@ -222,7 +220,7 @@ class WamErrPApp:
         self.posteriors.append(self.log_post)
         self.t += 1
         self._wait_since = None
-        self._next_action(now_s)
+        self._next_action()
 
     @property
     def inferred(self) -> int:

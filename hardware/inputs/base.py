@@ -74,6 +74,16 @@ class Sample(NamedTuple):
     marker: int | None = None  # decoder scores: index of the executed action this score belongs to
 
 
+class ClosingSource:
+    """``with source: ...`` closes the source on the way out (its ``close`` is idempotent)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 @runtime_checkable
 class InputSource(Protocol):
     """The protocol every input source follows (LSL inlet, OpenViBE TCP client, replay)."""

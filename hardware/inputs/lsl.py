@@ -40,6 +40,7 @@ from bcijax.errors import InvalidParameter
 
 from .base import (
     DEFAULT_PROB_TOL,
+    ClosingSource,
     InputError,
     Sample,
     Validator,
@@ -94,7 +95,7 @@ def clock_offset_s(clock: Callable[[], float], local_clock: Callable[[], float],
     return statistics.median(diffs)
 
 
-class LslInlet:
+class LslInlet(ClosingSource):
     """One LSL stream of classifier probabilities or decoder scores.
 
     ``name`` and/or ``type``: the stream to resolve (at least one). ``n_channels``: channels the stream
@@ -208,9 +209,3 @@ class LslInlet:
         if self._inlet is not None:
             self._inlet.close_stream()
             self._inlet = None
-
-    def __enter__(self) -> LslInlet:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

@@ -35,6 +35,7 @@ from bcijax.errors import InvalidParameter
 
 from .base import (
     DEFAULT_PROB_TOL,
+    ClosingSource,
     InputError,
     Sample,
     Validator,
@@ -82,7 +83,7 @@ class TcpWriterHeader:
         return cls(version, endianness, freq, n_channels, per_chunk)
 
 
-class OpenVibeTcpClient:
+class OpenVibeTcpClient(ClosingSource):
     """Reads classifier probabilities (or decoder pairs) from an OpenViBE TCP Writer box.
 
     ``n_channels``: channels the box must send (4 classifier classes; 2 for ``kind="decoder"``:
@@ -201,9 +202,3 @@ class OpenVibeTcpClient:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-
-    def __enter__(self) -> OpenVibeTcpClient:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
