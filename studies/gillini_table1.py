@@ -12,10 +12,10 @@ more than :data:`TOLERANCE_RAD` per second, or any arm geom more than :data:`TOL
 (the bottle, which the gripper grasps and carries, is not an obstacle here).
 
 Reported: execution times of the completed runs (mean, std, median, 95% CI of the mean); the same
-times as censored data, every unsuccessful run censored at 120 s (the Kaplan-Meier median and the
-restricted mean up to 120 s, with 95% CIs: :func:`censored_times`), for ours and for the seed's 10 runs;
-the failure rate (Wilson 95% CI) and its causes, aborts per run, next to the seed's Table I (10 runs
-each). A sweep
+times as censored data, every unsuccessful run censored at the trial length, 120 s (the Kaplan-Meier
+median and the restricted mean up to it, with 95% CIs: :func:`censored_times`), for ours and for the
+seed's 10 runs; the failure rate (Wilson 95% CI) and its causes, aborts per run, next to the seed's
+Table I (10 runs each). A sweep
 over the user's accuracy (``trials // 5`` runs per point; ``trials`` below 100) shows what kind of user
 the seed's numbers imply. The default size is :data:`~bcijax.papers.gillini.TABLE1_TRIALS` runs per
 condition (the main job); ``--trials 1000`` is the full study (docs/pick-place.md).
@@ -181,9 +181,14 @@ def seed_row(filter: str) -> dict:
     return {**gillini.table1_row(filter), **censored_times(times, ok)}
 
 
-def summarise(table: pd.DataFrame) -> dict:
-    """Times of the successful runs, their censored statistics, and the failure rate with its causes, for
-    one condition."""
+def trial_length_s(doc: Document) -> float:
+    """The trial length of the ``pick-place`` document ``doc`` (s): a run not done by then is censored."""
+    return float(doc.config["n_filter_steps"]) * float(doc.params.mi.dt_s)
+
+
+def summarise(table: pd.DataFrame, limit_s: float = gillini.TIME_LIMIT_S) -> dict:
+    """Times of the successful runs, their censored statistics (censored at the trial length
+    ``limit_s``), and the failure rate with its causes, for one condition."""
     n = len(table)
     ok = table.completed & ~table.safety_violated & ~table.object_lost
     times = table.loc[ok, "time_s"].to_numpy()
@@ -191,7 +196,7 @@ def summarise(table: pd.DataFrame) -> dict:
     failed = proportion_ci(int(n - len(times)), n)
     return {
         "runs": n,
-        **censored_times(table.time_s.to_numpy(), ok.to_numpy()),
+        **censored_times(table.time_s.to_numpy(), ok.to_numpy(), limit_s),
         "time_mean_s": t.mean,
         "time_mean_lo_s": t.lo,
         "time_mean_hi_s": t.hi,
@@ -223,12 +228,15 @@ def summarise(table: pd.DataFrame) -> dict:
 def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinematic") -> str:
     n_sweep = trials if trials < 100 else trials // gillini.SWEEP_DIVISOR
     main_accuracy = user_accuracy(params)
+    limit_s = trial_length_s(params)
     tables = {f: trials_tables(f, trials, n_sweep, seed, params, plant) for f in FILTERS}
     per_trial = pd.concat([tables[f][0] for f in FILTERS])
     save_table(per_trial, out, "table1_trials")
     rows = []
     for f in FILTERS:
-        rows.append({"source": "bcijax", "filter": f, "accuracy": main_accuracy, **summarise(tables[f][0])})
+        rows.append(
+            {"source": "bcijax", "filter": f, "accuracy": main_accuracy, **summarise(tables[f][0], limit_s)}
+        )
         rows.append({"source": "seed Table I", "filter": f, "accuracy": np.nan, **seed_row(f)})
     summary = pd.DataFrame(rows)
     save_table(summary, out, "table1_summary")
@@ -238,7 +246,7 @@ def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinem
         for f in FILTERS:
             sweep = tables[f][1]
             sweep_rows.append(
-                {"filter": f, "accuracy": accuracy, **summarise(sweep[sweep.accuracy == accuracy])}
+                {"filter": f, "accuracy": accuracy, **summarise(sweep[sweep.accuracy == accuracy], limit_s)}
             )
     sweep = pd.DataFrame(sweep_rows)
     save_table(sweep, out, "table1_accuracy_sweep")

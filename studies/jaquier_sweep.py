@@ -4,8 +4,9 @@ For the document's user (default: the seed's mean online user, 76.9% / 56.5%) un
 calibrations, self-chosen targets from the centre, the document's strategy (default greedy):
 ``trials`` episodes for every (tau, p_c) pair of ``bcijax.papers.jaquier.SWEEP_TAUS`` x
 ``SWEEP_CONV_PS``. Also the other strategies (by default the random walk and infomax) at the
-document's tau and p_c. Per point: the restricted mean of the actions to convergence (capped episodes
-count the cap), the actions per reached target, the wrong-goal and capped rates.
+document's tau and p_c. Per point (``jaquier_table2.summarise``): the restricted mean of the actions to
+convergence (capped episodes count the cap) and their Kaplan-Meier median, each with its 95% CI, the
+actions per reached target, the wrong-goal and capped rates.
 
 The ``errp`` document gives the base: its inference parameters (the study sets tau and p_c at every
 point), its user (the study sets the calibration, both in turn; the default user is the seed's mean

@@ -15,8 +15,13 @@ the random-walk baseline with the mean user. Reported per condition, next to the
   and std;
 - success (converged on the true goal) with its Wilson interval, wrong goals (converged elsewhere)
   with their mean actions, and episodes that hit the action cap;
-- the restricted mean of the actions to convergence up to the cap (capped episodes count the cap)
-  and the median (NaN where fewer than half converged).
+- the actions to convergence as censored data (:mod:`bcijax.survival`; the event: converged, on the
+  true goal or not; an episode that hit the cap is censored there): the restricted mean up to the cap
+  (the area under the Kaplan-Meier curve, equal to the mean with capped episodes counting the cap) and
+  the Kaplan-Meier median (the smallest count with at most half the episodes still running: the
+  lower of the two middle values where an even count of episodes has two; NaN where more than half
+  hit the cap), each with its 95% CI (``_lo``, ``_hi``: Greenwood's variance, and Brookmeyer and
+  Crowley's interval, inf where the band does not reach 0.5 within the cap).
 
 The ``errp`` document gives the inference parameters, the grid size, the action cap, the strategy of
 the subject and virtual-cursor rows (the random walk is always ``random``), the labelling and the
@@ -36,6 +41,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from bcijax import survival
 from bcijax.errors import InvalidParameter
 from bcijax.papers import jaquier
 from bcijax.policies import errp
@@ -130,7 +136,10 @@ def summarise(table: pd.DataFrame, max_actions: int = jaquier.MAX_ACTIONS) -> di
     wrong = table[table.converged & ~table.success]
     success = proportion_ci(int(table.success.sum()), len(table))
     capped = int((~table.converged).sum())
-    median = float(np.median(table.n_actions)) if capped < len(table) / 2 else np.nan
+    converged = table.converged.to_numpy(bool)
+    actions = np.minimum(table.n_actions.to_numpy(np.float64), max_actions)  # censored where not converged
+    restricted = survival.restricted_mean(actions, converged, max_actions)
+    median = survival.median(actions, converged)
     return {
         "episodes": len(table),
         "actions_mean": float(reached.n_actions.mean()),
@@ -141,8 +150,12 @@ def summarise(table: pd.DataFrame, max_actions: int = jaquier.MAX_ACTIONS) -> di
         "wrong_goal": len(wrong) / len(table),
         "wrong_goal_actions_mean": float(wrong.n_actions.mean()) if len(wrong) else np.nan,
         "capped": capped / len(table),
-        "actions_restricted_mean": float(np.minimum(table.n_actions, max_actions).mean()),
-        "actions_median": median,
+        "actions_restricted_mean": restricted.value,
+        "actions_restricted_mean_lo": restricted.lo,
+        "actions_restricted_mean_hi": restricted.hi,
+        "actions_median": median.value if np.isfinite(median.value) else np.nan,
+        "actions_median_lo": median.lo,
+        "actions_median_hi": median.hi,
     }
 
 

@@ -23,7 +23,8 @@ def test_table2_counts_actions_over_reached_targets_and_keeps_capped_episodes():
     assert s["wrong_goal"] == 0.25 and s["wrong_goal_actions_mean"] == 5.0
     assert s["capped"] == 0.25
     assert s["actions_restricted_mean"] == pytest.approx((10 + 20 + 5 + 300) / 4)
-    assert s["actions_median"] == 15.0
+    assert s["actions_median"] == 10.0  # Kaplan-Meier: S = 2/4 after 5, 10 (np.median would say 15)
+    assert s["actions_restricted_mean_lo"] < s["actions_restricted_mean"] < s["actions_restricted_mean_hi"]
     assert s["success"] == 0.5
     mostly_capped = table.assign(converged=[True, False, False, False], success=[True, False, False, False])
     assert np.isnan(jaquier_table2.summarise(mostly_capped)["actions_median"])  # fewer than half converged

@@ -232,6 +232,25 @@ def test_a_batch_equals_its_trials_one_by_one_and_the_log_follows_the_equations(
             assert np.linalg.norm(np.asarray(log.object_m)[-1] - end) <= slack + 1e-6
         table = pick_place_trial.log_table(log)
         assert len(table) == config.n_filter_steps and {"p_ee_m_2", "q_rad_6", "quat_des_0"} <= set(table)
+        _check_mode_times(params, one, log)
+
+
+def _check_mode_times(params, result, log):
+    """The result's time per control mode is the log's count of filter periods in that mode until the
+    run ended (the log's row k is stamped at the end of period k, so period 0 is the start's mode)."""
+    dt = float(params.mi.dt_s)
+    end = float(result.time_s) if bool(result.completed) else len(log.mode) * dt
+    mode = np.concatenate([[int(Mode.USER_2D)], np.asarray(log.mode)[:-1]])  # the mode at each start
+    starts = np.arange(len(mode)) * dt
+    for name, m in zip(pick_place_trial.MODE_TIMES, Mode, strict=True):
+        counted = np.sum((mode == int(m)) & (starts < end - 1e-6)) * dt
+        assert abs(float(getattr(result, name)) - counted) <= dt + 1e-6, (
+            name,
+            float(getattr(result, name)),
+            counted,
+        )
+    total = sum(float(getattr(result, name)) for name in pick_place_trial.MODE_TIMES)
+    assert abs(total - end) <= dt + 1e-6, (total, end)
 
 
 def test_a_grasp_away_from_the_object_fails_and_the_object_stays(cascade, logged):

@@ -179,6 +179,9 @@ def test_chunks_equal_one_unchunked_vmap(tmp_path, base_file):
         <= result.points.loc[0, "n_actions"]
         <= result.points.loc[0, "n_actions.hi"]
     )
+    # n_actions is censored at the cap (40) where not converged: its restricted mean counts the cap
+    assert np.all(first.n_actions[first.converged == 0] == 40)
+    assert result.points.loc[0, "n_actions.restricted_mean"] == pytest.approx(first.n_actions.mean())
     assert (tmp_path / "out" / "sweep.png").stat().st_size > 10_000
     # a second run resumes everything and changes nothing
     again = runner.run_sweep(spec, tmp_path / "out", progress=False)

@@ -188,6 +188,13 @@ class TrialResult(NamedTuple):
     wrong_commands: jax.Array  # () int32, commands different from a non-rest intention
     arm_contact: jax.Array  # () bool, the arm touched an obstacle (physics plants; also safety_violated)
     object_lost: jax.Array  # () bool, the object slipped, or was not left standing at its target (physics)
+    user_2d_s: jax.Array  # () s, time in user 2-D control until the run ended (done, failed grasp, limit)
+    robot_s: jax.Array  # () s, time in robot control until then
+    user_1d_s: jax.Array  # () s, time in user 1-D control until then
+
+
+#: TrialResult's time per control mode, in mode_machine.Mode order.
+MODE_TIMES = ("user_2d_s", "robot_s", "user_1d_s")
 
 
 class TrialLog(NamedTuple):
@@ -250,7 +257,7 @@ class Controller(NamedTuple):
     user: intention.PickPlaceUserState
     policy: mode_machine.PolicyState
     minima: jax.Array  # (2,) minima of the joint and the table tasks
-    counts: jax.Array  # (2,) int32, commands, wrong commands
+    counts: jax.Array  # (5,) int32, commands, wrong commands, filter periods in each Mode (run not over)
     command: jax.Array  # () int32, this filter period's command (-1: none)
     mode_at_tick: jax.Array  # () int32, the machine's mode when the filter period began
 
@@ -282,7 +289,7 @@ def controller_init(config: TrialConfig, params: TrialParams, key: jax.Array, q0
         user=intention.init(),
         policy=policy0,
         minima=jnp.full(2, jnp.inf, dtype),
-        counts=jnp.zeros(2, jnp.int32),
+        counts=jnp.zeros(2 + len(mode_machine.Mode), jnp.int32),
         command=jnp.asarray(-1, jnp.int32),
         mode_at_tick=policy0.mode,
     )
@@ -322,7 +329,11 @@ def tick_filter(
     f_state, f_out = filt.step(params.filter, ctrl.filter, probs)
     command = f_out.command.astype(jnp.int32)
     issued = command >= 0
-    counts = ctrl.counts + jnp.stack([issued, issued & (wanted >= 0) & (command != wanted)]).astype(jnp.int32)
+    running = ~(ctrl.policy.done | ctrl.policy.grasp_failed)
+    in_mode = [running & (ctrl.policy.mode == int(m)) for m in mode_machine.Mode]
+    counts = ctrl.counts + jnp.stack([issued, issued & (wanted >= 0) & (command != wanted), *in_mode]).astype(
+        jnp.int32
+    )
     ctrl = ctrl._replace(filter=f_state, counts=counts, command=command, mode_at_tick=ctrl.policy.mode)
     return ctrl, f_out
 
@@ -472,6 +483,10 @@ def finish(
         wrong_commands=counts[1],
         arm_contact=contact,
         object_lost=lost,
+        **{
+            name: counts[2 + int(m)].astype(params.mi.dt_s.dtype) * params.mi.dt_s
+            for name, m in zip(MODE_TIMES, mode_machine.Mode, strict=True)
+        },
     )
 
 

@@ -4,19 +4,24 @@ An :class:`Objective` names the parameter-file kind it takes and ``build(base) -
 ``trial(params, key) -> {metric: () array}`` is a pure function of one point's params pytree (the
 kind's, e.g. :class:`~bcijax.documents.ErrPParams`) and one PRNG key, written for one trial. The static
 structure (grid size, filter choice, trial length) comes from the base document's ``config`` and is the
-same for every point. The sweep runner vmaps and jits it (:mod:`bcijax.sweeps.runner`).
+same for every point. The sweep runner vmaps and jits it (:mod:`bcijax.sweeps.runner`). An objective
+declares its metrics that are times censored at a limit (:class:`Censored`): the per-point table
+reports their Kaplan-Meier median and restricted mean besides the means.
 
 - ``filter-stats``: the seed's 4-class protocol with rest
   (:data:`bcijax.protocols.GILLINI_SEQUENCE_WITH_REST`) through the raw argmax, exponential
   smoothing and the cascade (:mod:`bcijax.sim.filter_trials`);
   metrics ``FILTER.FIELD`` of :class:`~bcijax.metrics.CommandMetrics`.
 - ``errp-episode``: one online ErrP episode (seed 001, Algorithm 2) from a start to a goal drawn
-  uniformly from the key (start != goal); metrics converged, success, wrong_goal, n_actions, p_max.
+  uniformly from the key (start != goal); metrics converged, success, wrong_goal, n_actions (max_actions
+  where not converged: censored), p_max.
 - ``pick-place``: one closed-loop pick and place on the kinematic Jaco2 (:mod:`bcijax.sim.pick_place_trial`,
   the IK's own safety report, not the MuJoCo judge); metrics failed (not completed, a failed grasp, a
   set task violated, or with physics an arm contact or a lost bottle), completed, time_s (completion
   time; NaN if not completed), time_capped_s (the trial length where not completed: right-censored),
-  failed_grasp, safety_violated, aborts, commands, wrong_commands, arm_contact, object_lost.
+  failed_grasp, safety_violated, aborts, commands, wrong_commands, arm_contact, object_lost, switches
+  (mode changes), and the time spent in each control mode until the run ended (user_2d_s, robot_s,
+  user_1d_s).
   ``pick-place-mujoco`` is the same trial on MuJoCo C physics, host-stepped a chunk at a time
   (:mod:`bcijax.sim.host_stepped`); ``pick-place-mjx`` on MJX physics in the graph
   (:mod:`bcijax.sim.mjx_plant`).
@@ -24,6 +29,10 @@ same for every point. The sweep runner vmaps and jits it (:mod:`bcijax.sweeps.ru
   scene from the pick-and-place start to a random target over or below the table (uniform in
   :data:`IK_TARGET_BOX_M`, random orientation); metrics final_error_m, min_joint_margin_rad,
   min_clearance_m (the IK's set-task values: < 0 is a violation), violated, invalid_steps.
+- ``errp-table2``: one online ErrP run of the seed's Table 2 protocol, its target drawn from the key
+  (two fixed targets from (4;2), self-chosen ones from the centre) (:mod:`bcijax.sweeps.errp_protocol`);
+  metrics condition, goal, start, converged, success, wrong_goal, n_actions (censored), the online
+  accuracies' counts correct_actions, correct_hits, error_actions, error_hits, and decoder_tpr, decoder_tnr.
 """
 
 from __future__ import annotations
@@ -44,6 +53,39 @@ IK_TARGET_BOX_M = ((-0.8, -0.6, -0.15), (0.0, 0.6, 0.5))
 IK_STEPS = 250
 
 
+class Censored(NamedTuple):
+    """A time to an event, right-censored at a limit, that an objective's metrics carry: ``time`` holds
+    the event's time where ``event`` is 1, and the limit where it is 0 (the trial ended first). The
+    per-point table reports its Kaplan-Meier median and its restricted mean up to the limit, with 95%
+    CIs, in the columns ``NAME.km_median`` and ``NAME.restricted_mean`` (each with ``.lo``, ``.hi``:
+    :func:`bcijax.sweeps.runner.censored_columns`)."""
+
+    name: str  # the columns' prefix in the per-point table
+    time: str  # the metric with the event time, or the limit where censored (its unit: s, actions)
+    event: str  # the metric that is 1 where the event happened, 0 where censored
+    limit: Callable[[documents.Document], float]  # the censoring limit, from the base document
+
+
+def _trial_length_s(base: documents.Document) -> float:
+    """s, a pick-place trial's length: ``config.n_filter_steps`` filter periods ``mi.dt_s``, multiplied
+    in the document's dtype as the trial does (``time_capped_s`` of a run not completed)."""
+    dt = np.asarray(base.params.mi.dt_s)
+    return float(dt * dt.dtype.type(base.config["n_filter_steps"]))
+
+
+#: the pick-place objectives' completion time: censored at the trial length where not completed
+PICK_PLACE_CENSORED = (Censored("time_s", "time_capped_s", "completed", _trial_length_s),)
+
+
+def _max_actions(base: documents.Document) -> float:
+    """actions, an ErrP episode's cap (``config.max_actions``: ``n_actions`` of one not converged)."""
+    return float(base.config["max_actions"])
+
+
+#: the errp-episode objective's actions to convergence: censored at max_actions where not converged
+ERRP_CENSORED = (Censored("n_actions", "n_actions", "converged", _max_actions),)
+
+
 class Objective(NamedTuple):
     """A registered trial function."""
 
@@ -54,6 +96,7 @@ class Objective(NamedTuple):
     fixed: tuple[str, ...] = ()  # leaves its protocol fixes at build time: a sweep may not vary them
     batched: bool = False  # build() returns a function of a whole chunk (params (C, ...), keys (C, 2)),
     # run as is (host-stepped physics), instead of a one-trial function the runner jits and vmaps
+    censored: tuple[Censored, ...] = ()  # its metrics that are times censored at a limit
 
 
 def _filter_stats(base: documents.Document) -> Trial:
@@ -116,6 +159,10 @@ def _pick_place_metrics(r, dt_s, n_filter_steps: int) -> dict:
         "wrong_commands": r.wrong_commands,
         "arm_contact": r.arm_contact,
         "object_lost": r.object_lost,
+        "switches": r.switches,
+        "user_2d_s": r.user_2d_s,
+        "robot_s": r.robot_s,
+        "user_1d_s": r.user_1d_s,
     }
 
 
@@ -203,6 +250,12 @@ def _ik_reach(base: documents.Document) -> Trial:
     return trial
 
 
+def _errp_table2(base: documents.Document) -> Trial:
+    from bcijax.sweeps import errp_protocol
+
+    return errp_protocol.build(base)
+
+
 OBJECTIVES: dict[str, Objective] = {
     o.name: o
     for o in (
@@ -213,13 +266,20 @@ OBJECTIVES: dict[str, Objective] = {
             _filter_stats,
             fixed=("user.dt_s",),  # the protocol's intention sequence is built at 16 Hz
         ),
-        Objective("errp-episode", "one online ErrP episode, random start and goal", "errp", _errp_episode),
+        Objective(
+            "errp-episode",
+            "one online ErrP episode, random start and goal",
+            "errp",
+            _errp_episode,
+            censored=ERRP_CENSORED,
+        ),
         Objective(
             "pick-place",
             "one closed-loop MI pick and place (kinematic Jaco2)",
             "pick-place",
             _pick_place_on("kinematic"),
             fixed=("mi.dt_s", "ik.dt_s"),  # the trial's periods: config.control_per_filter, n_filter_steps
+            censored=PICK_PLACE_CENSORED,
         ),
         Objective(
             "pick-place-mujoco",
@@ -228,6 +288,7 @@ OBJECTIVES: dict[str, Objective] = {
             _pick_place_on("mujoco"),
             fixed=("mi.dt_s", "ik.dt_s"),  # also the physics scene's timestep
             batched=True,
+            censored=PICK_PLACE_CENSORED,
         ),
         Objective(
             "pick-place-mjx",
@@ -235,9 +296,17 @@ OBJECTIVES: dict[str, Objective] = {
             "pick-place",
             _pick_place_on("mjx"),
             fixed=("mi.dt_s", "ik.dt_s"),
+            censored=PICK_PLACE_CENSORED,
         ),
         Objective(
             "ik-reach", "one closed-loop IK run to a random target over or below the table", "ik", _ik_reach
+        ),
+        Objective(
+            "errp-table2",
+            "one online ErrP run of the seed's Table 2 protocol, with the online accuracies' counts",
+            "errp",
+            _errp_table2,
+            censored=ERRP_CENSORED,
         ),
     )
 }

@@ -11,7 +11,9 @@ Results folder::
     manifest.json        spec digest (spec, base document, points, version), sizes, status
     chunks/00000.parquet one file per committed chunk (written to a temporary name, then renamed)
     trials.parquet       one row per (point, trial): point, trial, every varied leaf, every metric
-    points.parquet       one row per point: varied leaves, per metric mean, lo, hi (95% CI), n
+    points.parquet       one row per point: varied leaves, per metric mean, lo, hi (95% CI), n; per
+                         censored time (Objective.censored) its Kaplan-Meier median and restricted
+                         mean with their 95% CIs (:func:`censored_columns`)
     sweep.png            the figure (bcijax.sweeps.figures)
 
 A chunk's rows depend only on its items (the same compiled function on one device), so an interrupted
@@ -36,7 +38,7 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from bcijax import documents
+from bcijax import documents, survival
 from bcijax.errors import BcijaxError
 from bcijax.stats import mean_ci
 from bcijax.sweeps import objectives
@@ -273,10 +275,38 @@ def execute(p: Plan, out: Path, executor=None, progress: bool = True) -> tuple[p
     return store.trials(), len(done)
 
 
+def censored_columns(c: objectives.Censored, limit: float, group: pd.DataFrame) -> dict[str, float]:
+    """One point's columns for the censored time ``c`` (its trials ``group``, censored at ``limit``),
+    from :mod:`bcijax.survival`, each with ``.lo`` and ``.hi`` (95% CI):
+
+    - ``NAME.restricted_mean``: the area under the Kaplan-Meier curve up to ``limit``. With every
+      censoring at the limit it is the mean of ``c.time`` (a censored trial counts the limit); its CI
+      comes from Greenwood's variance;
+    - ``NAME.km_median``: the Kaplan-Meier median, with Brookmeyer and Crowley's CI; inf where the
+      curve (or the CI's band) does not reach 0.5 within the limit (more than half the trials censored).
+
+    The mean of ``c.name`` (over the trials with an event only, e.g. pick-place's ``time_s``) is biased
+    low when many trials time out; these two count every trial.
+    """
+    times = group[c.time].to_numpy(np.float64)
+    events = group[c.event].to_numpy(np.float64) > 0.5
+    out: dict[str, float] = {}
+    for stat, est in (
+        ("restricted_mean", survival.restricted_mean(times, events, limit)),
+        ("km_median", survival.median(times, events)),
+    ):
+        out[f"{c.name}.{stat}"] = est.value
+        out[f"{c.name}.{stat}.lo"] = est.lo
+        out[f"{c.name}.{stat}.hi"] = est.hi
+    return out
+
+
 def tables(p: Plan, raw: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The trials table with the varied leaves as columns, and the per-point table (mean, 95% CI)."""
+    """The trials table with the varied leaves as columns, and the per-point table (mean, 95% CI; then
+    the objective's censored times, :func:`censored_columns`)."""
     names = [v.path for v in p.spec.vary]
     metrics = [c for c in raw.columns if c not in ("point", "trial")]
+    censored = [(c, c.limit(p.spec.base)) for c in objectives.get(p.spec.objective).censored]
     trials = raw.copy()
     for j, name in enumerate(names):
         trials.insert(2 + j, name, p.points[trials.point.to_numpy(), j])
@@ -290,6 +320,8 @@ def tables(p: Plan, raw: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
             row[m] = ci.mean
             row[f"{m}.lo"] = ci.lo
             row[f"{m}.hi"] = ci.hi
+        for c, limit in censored:
+            row.update(censored_columns(c, limit, group))
         rows.append(row)
     return trials, pd.DataFrame(rows)
 
