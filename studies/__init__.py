@@ -6,10 +6,12 @@ from bcijax.studies import (  # noqa: F401  (registration)
     gillini_fig7,
     gillini_filter_stats,
     gillini_table1,
+    gillini_table1_calibrated,
     ik_safety,
     jaquier_figs,
     jaquier_sweep,
     jaquier_table2,
+    jaquier_table2_calibrated,
     jaquier_wam,
     tune_showcase,
 )

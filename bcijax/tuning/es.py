@@ -225,6 +225,46 @@ def evaluate(
     return means, trials, ok, resumed
 
 
+class Search:
+    """CMA-ES (evosax) in the unit cube of ``spec``'s bounded leaves (log leaves on a log scale), from
+    ``start`` with step ``std_init``, keyed by ``spec.seed``: :meth:`ask` a generation's points,
+    :meth:`tell` their fitness (lower is better). ``bcijax tune`` and :mod:`bcijax.tuning.calibrate`
+    search with it."""
+
+    def __init__(self, spec: specs.Spec, start: np.ndarray, population: int, std_init: float = 0.25):
+        from evosax.algorithms import CMA_ES
+
+        self.spec = spec
+        self._es = CMA_ES(population_size=population, solution=jnp.zeros(len(spec.vary)))
+        self._params = self._es.default_params.replace(std_init=std_init)
+        self._key = jax.random.PRNGKey(spec.seed)
+        self._state = self._es.init(self._key, jnp.asarray(_to_unit(spec, start)), self._params)
+        self._unit = self._k_tell = None
+
+    def ask(self) -> np.ndarray:
+        """(P, V) the next generation's points, in the leaves' own units."""
+        self._key, k_ask, self._k_tell = jax.random.split(self._key, 3)
+        self._unit, self._state = self._es.ask(k_ask, self._state, self._params)
+        return _from_unit(self.spec, np.asarray(self._unit, np.float64))
+
+    def tell(self, fitness: np.ndarray) -> None:
+        """The fitness of the points :meth:`ask` gave last."""
+        f = jnp.asarray(fitness, jnp.float32)
+        self._state, _ = self._es.tell(self._k_tell, self._unit, f, self._state, self._params)
+
+
+def generation_line(
+    tag: str, g: int, generations: int, best: float, incumbent: float, trials: int, spec, x
+) -> str:
+    """The progress line of generation ``g`` (0-based): the best candidate's score, the incumbent's on
+    ``trials`` fresh trials, and the incumbent's values ``x``."""
+    values = ", ".join(f"{v.path} = {x[j]:.4g}" for j, v in enumerate(spec.vary))
+    return (
+        f"[{tag}] generation {g + 1}/{generations}: best candidate {best:.4g}, incumbent {incumbent:.4g} "
+        f"on {trials} fresh trials ({values})"
+    )
+
+
 class TuneResult(NamedTuple):
     out: Path
     best: documents.Document
@@ -237,22 +277,14 @@ class TuneResult(NamedTuple):
 def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True) -> TuneResult:
     """Run CMA-ES on ``spec`` (see the module docstring); writes history, holdout, best.toml, figure;
     prints one line per generation (``progress``)."""
-    from evosax.algorithms import CMA_ES
-
     out = Path(out)
     metrics = list(runner.metric_names(spec.objective, spec.base))
     s = settings(spec, metrics)
     start = base_values(spec)
-    d = len(spec.vary)
-    es = CMA_ES(population_size=s.population, solution=jnp.zeros(d))
-    es_params = es.default_params.replace(std_init=0.25)
-    key = jax.random.PRNGKey(spec.seed)
-    state = es.init(key, jnp.asarray(_to_unit(spec, start)), es_params)
+    search = Search(spec, start, s.population)
     rows, incumbent, incumbent_fit, resumed = [], start, np.nan, 0
     for g in range(s.generations):
-        key, k_ask, k_tell = jax.random.split(key, 3)
-        unit, state = es.ask(k_ask, state, es_params)
-        pts = _from_unit(spec, np.asarray(unit, np.float64))
+        pts = search.ask()
         means, _, ok, n = evaluate(
             spec,
             pts,
@@ -266,7 +298,7 @@ def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True
         fit = s.goal.fitness(means)
         worst = np.nanmax(np.where(ok, fit, -np.inf)) if ok.any() else 0.0
         fit = np.where(ok & np.isfinite(fit), fit, worst + 1.0)
-        state, _ = es.tell(k_tell, unit, jnp.asarray(fit, jnp.float32), state, es_params)
+        search.tell(fit)
         for i in range(len(pts)):
             row = {
                 "generation": g,
@@ -295,12 +327,10 @@ def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True
         row.update({v.path: incumbent[j] for j, v in enumerate(spec.vary)})
         rows.append(row)
         if progress:
-            values = ", ".join(f"{v.path} = {incumbent[k]:.4g}" for k, v in enumerate(spec.vary))
-            print(
-                f"[tune] generation {g + 1}/{s.generations}: best candidate {fit[best]:.4g}, incumbent "
-                f"{incumbent_fit:.4g} on {s.reeval_trials} fresh trials ({values})",
-                flush=True,
+            line = generation_line(
+                "tune", g, s.generations, fit[best], incumbent_fit, s.reeval_trials, spec, incumbent
             )
+            print(line, flush=True)
     history = pd.DataFrame(rows)
     result = _finish(spec, s, out, executor, start, incumbent, history, metrics)
     return result._replace(resumed_chunks=resumed + result.resumed_chunks)
