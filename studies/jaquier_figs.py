@@ -38,7 +38,7 @@ TARGET = jaquier.TARGET_FIGS
 
 
 @functools.lru_cache(maxsize=4)
-def _episodes(config: ee.EpisodeConfig):
+def fixed_target_episodes(config: ee.EpisodeConfig):
     """Logged episodes for target (4;5) from (4;2), vmapped over keys, with the parameters and the user
     as arguments: one compilation for every subject and both figures."""
     n = config.n
@@ -54,10 +54,12 @@ def _episodes(config: ee.EpisodeConfig):
     return jax.jit(run)
 
 
-def _logged(doc: Document, subject: jaquier.Subject, seed: int, count: int):
+def logged_runs(doc: Document, subject: jaquier.Subject, seed: int, count: int):
+    """``(inference params, (results, logs))`` of ``count`` logged episodes to (4;5) from (4;2) for the
+    synthetic ``subject`` (its online rates on the ``errp`` document's user), keys from ``seed``."""
     params = doc.params.inference
     user = subject_user(doc.params.user, subject.online_tpr, subject.online_tnr)
-    run = _episodes(episode_config(doc, log=True))
+    run = fixed_target_episodes(episode_config(doc, log=True))
     return params, run(params, user, jax.random.split(jax.random.PRNGKey(seed), count))
 
 
@@ -95,7 +97,7 @@ def fig9(
     fig, axes = plt.subplots(1, len(subjects), figsize=(3 * len(subjects), 3.2), squeeze=False)
     rows = []
     for ax, (name, s) in zip(axes[0], subjects.items(), strict=True):
-        _, (result, log) = _logged(params, s, seed, trials)
+        _, (result, log) = logged_runs(params, s, seed, trials)
         states = np.asarray(log.states)[:, :-1]
         active = np.asarray(log.active)
         visits = np.bincount(states[active], minlength=n * n).reshape(n, n).astype(float)
@@ -143,7 +145,7 @@ def fig10(
     )
     rows, texts = [], []
     for ax, (name, s) in zip(axes[0], subjects.items(), strict=True):
-        inference, (result, log) = _logged(params, s, seed, jaquier.SHOWN_RUN_CANDIDATES)
+        inference, (result, log) = logged_runs(params, s, seed, jaquier.SHOWN_RUN_CANDIDATES)
         i, text = shown_run(result, size)
         n = int(result.n_actions[i])
         post = np.asarray(log.posterior[i])[: n + 1]

@@ -53,7 +53,7 @@ from scipy import stats as sps
 
 from bcijax.papers import jaquier
 from bcijax.stats import mean_ci, proportion_ci
-from bcijax.studies.jaquier_figs import _episodes
+from bcijax.studies.jaquier_figs import fixed_target_episodes
 from bcijax.studies.jaquier_table2 import START_FIXED, cell, episode_config
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
@@ -363,7 +363,7 @@ def run(trials: int, seed: int, out: Path, params: Document, subjects=None) -> s
     spec = make_spec(params, trials, seed)
     n = params.config["n"]
     pred_trials = PREDICTION_FACTOR * trials
-    logged = _episodes(episode_config(params, log=True))
+    logged = fixed_target_episodes(episode_config(params, log=True))
     fits, curves, boots, predictions, accuracies, actions, visits, visit_rows = ([] for _ in range(8))
     maps = {}
     for name, s in subjects.items():
