@@ -163,3 +163,19 @@ def test_bad_observed_statistics_are_refused_by_name():
         cb.check_observed((cb.Proportion("a", "x", 1, 2), cb.Proportion("a", "y", 1, 2)))
     with pytest.raises(InvalidParameter, match="at least one"):
         cb.check_observed(())
+
+
+def test_bcijax_tune_refuses_a_calibration_spec_by_name(tmp_path):
+    from bcijax import paramfile
+    from bcijax.tuning.run import run_tune
+
+    raw = {
+        "objective": "errp-episode",
+        "trials": 1,
+        "vary": {"user.tpr": {"lo": 0.6, "hi": 0.95}},
+        "tune": {"method": "calibrate"},
+    }
+    spec = specs.parse(raw, "<test>", base=documents.defaults("errp"))
+    with pytest.raises(paramfile.ParamFileError, match=r"calibrate\.fit"):
+        run_tune(spec, tmp_path)
+    assert not any(tmp_path.iterdir())  # nothing ran

@@ -135,6 +135,14 @@ def run_tune(spec: specs.Spec, out: Path, executor=None) -> es.TuneResult:
                 spec.file, "tune.method", method, "gradient tuning runs in this process (no --executor dask)"
             )
         return _gradient(spec, Path(out))
+    if method == "calibrate":  # the marker of a calibration spec (a bounds design): its targets are Python
+        raise paramfile.ParamFileError(
+            spec.file,
+            "tune.method",
+            method,
+            "a calibration spec runs through bcijax.tuning.calibrate.fit (its seed statistics are Python "
+            "objects) or a *-calibrated study, not bcijax tune: use cmaes or gradient here",
+        )
     raise paramfile.ParamFileError(spec.file, "tune.method", method, "must be cmaes or gradient")
 
 
