@@ -119,16 +119,20 @@ def _history(values, nll_means):
     return pd.DataFrame(rows)
 
 
-def _calibration(history):
+def _tpr_spec():
+    """A calibration spec with one free leaf, the ErrP decoder's tpr in [0.6, 0.95]."""
     raw = {
         "objective": "errp-episode",
         "trials": 1,
         "vary": {"user.tpr": {"lo": 0.6, "hi": 0.95}},
         "tune": {"method": "calibrate"},
     }
-    spec = specs.parse(raw, "<test>", base=documents.defaults("errp"))
+    return specs.parse(raw, "<test>", base=documents.defaults("errp"))
+
+
+def _calibration(history):
     history = history.rename(columns={"x": "user.tpr"})
-    return cb.Calibration(spec, (), np.array([0.7]), 0.0, history, None)
+    return cb.Calibration(_tpr_spec(), (), np.array([0.7]), 0.0, history, None)
 
 
 def test_bootstrap_refits_each_replicate_to_its_nearest_evaluated_point():
@@ -169,13 +173,6 @@ def test_bcijax_tune_refuses_a_calibration_spec_by_name(tmp_path):
     from bcijax import paramfile
     from bcijax.tuning.run import run_tune
 
-    raw = {
-        "objective": "errp-episode",
-        "trials": 1,
-        "vary": {"user.tpr": {"lo": 0.6, "hi": 0.95}},
-        "tune": {"method": "calibrate"},
-    }
-    spec = specs.parse(raw, "<test>", base=documents.defaults("errp"))
     with pytest.raises(paramfile.ParamFileError, match=r"calibrate\.fit"):
-        run_tune(spec, tmp_path)
+        run_tune(_tpr_spec(), tmp_path)
     assert not any(tmp_path.iterdir())  # nothing ran
