@@ -43,6 +43,7 @@ from bcijax.sim import arm_check, pick_place_setup, pick_place_trial
 from bcijax.stats import mean_ci, proportion_ci
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
+from bcijax.sweeps.objectives import trial_length_s
 
 if TYPE_CHECKING:
     from bcijax.documents import Document
@@ -179,11 +180,6 @@ def seed_row(filter: str) -> dict:
     ok = [r is not None for r in runs]
     times = [gillini.TIME_LIMIT_S if r is None else float(r) for r in runs]
     return {**gillini.table1_row(filter), **censored_times(times, ok)}
-
-
-def trial_length_s(doc: Document) -> float:
-    """The trial length of the ``pick-place`` document ``doc`` (s): a run not done by then is censored."""
-    return float(doc.config["n_filter_steps"]) * float(doc.params.mi.dt_s)
 
 
 def summarise(table: pd.DataFrame, limit_s: float = gillini.TIME_LIMIT_S) -> dict:

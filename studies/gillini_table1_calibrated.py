@@ -44,10 +44,11 @@ from bcijax import documents
 from bcijax.papers import gillini
 from bcijax.sim import pick_place_trial
 from bcijax.stats import mean_ci, proportion_ci
-from bcijax.studies.gillini_table1 import censored_times, seed_row, trial_length_s
+from bcijax.studies.gillini_table1 import censored_times, seed_row
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
 from bcijax.sweeps import spec as specs
+from bcijax.sweeps.objectives import trial_length_s
 from bcijax.tuning import calibrate as cb
 from bcijax.tuning import es
 

@@ -42,13 +42,13 @@ import numpy as np
 import pandas as pd
 
 from bcijax import survival
-from bcijax.errors import InvalidParameter
 from bcijax.papers import jaquier
 from bcijax.policies import errp
 from bcijax.sim import errp as ee
 from bcijax.stats import proportion_ci
 from bcijax.studies.output import save_figure, save_table
 from bcijax.studies.registry import register
+from bcijax.sweeps.errp_protocol import episode_config
 from bcijax.users import errp_user
 
 if TYPE_CHECKING:
@@ -69,26 +69,6 @@ def cell(rc, n: int = N) -> int:
 def centre(n: int = N) -> tuple[int, int]:
     """The 1-based (row; column) of the grid's central cell (the seed's (3;3) for ``n = 5``)."""
     return (n // 2 + 1, n // 2 + 1)
-
-
-def episode_config(doc: Document, strategy: str | None = None, log: bool = False) -> ee.EpisodeConfig:
-    """The episode structure of an ``errp`` or ``wam-reach`` document (``strategy``: the study's own,
-    instead of ``config.strategy``). Raises :class:`~bcijax.errors.InvalidParameter` if the grid is too
-    small for the seed's cells."""
-    c = doc.config
-    if c["n"] < N:
-        raise InvalidParameter(
-            "config.n",
-            c["n"],
-            f"must be >= {N}: the seed's cells (4;5), (2;2), (4;2) are on its {N}x{N} grid",
-        )
-    return ee.EpisodeConfig(
-        n=c["n"],
-        max_actions=c["max_actions"],
-        strategy=c["strategy"] if strategy is None else strategy,
-        labelling=c["labelling"],
-        log=log,
-    )
 
 
 def subject_user(

@@ -46,7 +46,7 @@ def _scipy(times: np.ndarray, events: np.ndarray, tau: float) -> dict[str, float
 def test_limits_and_declared_metrics():
     """The declared metrics are metrics the trials return; the limits are the documents' caps."""
     pick = documents.defaults("pick-place")
-    assert objectives._trial_length_s(pick) == LIMIT_S
+    assert objectives.trial_length_s(pick) == LIMIT_S
     n = 3
     r = SimpleNamespace(
         completed=np.array([True, False, True]),

@@ -56,16 +56,27 @@ CONDITION_P = (0.25, 0.25, 0.5)
 PROBES = 16
 
 
-def episode_config(base: documents.Document) -> ee.EpisodeConfig:
-    """The episode structure of an ``errp`` document; :class:`~bcijax.errors.InvalidParameter` if its
-    grid is smaller than the seed's 5x5 (the seed's cells would not exist)."""
+def episode_config(
+    base: documents.Document, strategy: str | None = None, log: bool = False
+) -> ee.EpisodeConfig:
+    """The episode structure of an ``errp`` or ``wam-reach`` document (``strategy``: a study's own,
+    instead of ``config.strategy``; ``log``: keep the per-action log).
+    :class:`~bcijax.errors.InvalidParameter` if its grid is smaller than the seed's 5x5 (the seed's
+    cells would not exist)."""
     c = base.config
-    if c["n"] < jaquier.GRID_N:
+    n = jaquier.GRID_N
+    if c["n"] < n:
         raise InvalidParameter(
-            "config.n", c["n"], f"must be >= {jaquier.GRID_N}: the seed's cells (4;5), (2;2), (4;2)"
+            "config.n",
+            c["n"],
+            f"must be >= {n}: the seed's cells (4;5), (2;2), (4;2) are on its {n}x{n} grid",
         )
     return ee.EpisodeConfig(
-        n=c["n"], max_actions=c["max_actions"], strategy=c["strategy"], labelling=c["labelling"]
+        n=c["n"],
+        max_actions=c["max_actions"],
+        strategy=c["strategy"] if strategy is None else strategy,
+        labelling=c["labelling"],
+        log=log,
     )
 
 

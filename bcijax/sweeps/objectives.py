@@ -66,7 +66,7 @@ class Censored(NamedTuple):
     limit: Callable[[documents.Document], float]  # the censoring limit, from the base document
 
 
-def _trial_length_s(base: documents.Document) -> float:
+def trial_length_s(base: documents.Document) -> float:
     """s, a pick-place trial's length: ``config.n_filter_steps`` filter periods ``mi.dt_s``, multiplied
     in the document's dtype as the trial does (``time_capped_s`` of a run not completed)."""
     dt = np.asarray(base.params.mi.dt_s)
@@ -74,7 +74,7 @@ def _trial_length_s(base: documents.Document) -> float:
 
 
 #: the pick-place objectives' completion time: censored at the trial length where not completed
-PICK_PLACE_CENSORED = (Censored("time_s", "time_capped_s", "completed", _trial_length_s),)
+PICK_PLACE_CENSORED = (Censored("time_s", "time_capped_s", "completed", trial_length_s),)
 
 
 def _max_actions(base: documents.Document) -> float:

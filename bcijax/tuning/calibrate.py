@@ -118,10 +118,9 @@ def check_observed(observed: Sequence[Component]) -> Observed:
 def summary(component: Component, trials: pd.DataFrame) -> dict[str, float]:
     """The simulated statistics one component needs, from one point's trials: ``events``, ``N`` for a
     proportion; ``mu``, ``sigma``, ``N`` for a sample."""
-    if isinstance(component, Proportion):
-        v = np.asarray(trials[component.metric], np.float64)
-        return {"events": float(np.sum(v)), "N": float(len(v))}
     v = np.asarray(trials[component.metric], np.float64)
+    if isinstance(component, Proportion):
+        return {"events": float(np.sum(v)), "N": float(len(v))}
     if component.where is not None:
         negate = component.where.startswith("~")
         mask = np.asarray(trials[component.where.removeprefix("~")], bool)
@@ -227,13 +226,9 @@ def fit(
     observed = check_observed(observed)
     if not spec.vary or any(v.lo is None for v in spec.vary):
         raise InvalidParameter("vary", [v.path for v in spec.vary], "name free leaves with lo and hi")
-    for name, value in (("generations", generations), ("population", population)):
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int)
-            or value < (1 if name == "generations" else 2)
-        ):
-            raise InvalidParameter(name, value, "must be an integer >= 1 (population >= 2)")
+    for name, value, least in (("generations", generations, 1), ("population", population, 2)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise InvalidParameter(name, value, f"must be an integer >= {least}")
     reeval_trials = spec.trials if reeval_trials is None else reeval_trials
     out = Path(out)
     start = es.base_values(spec)

@@ -55,7 +55,7 @@ def errp_recording(doc, seed: int = 0, start_rc=(3, 1), goal_rc=(3, 4)):
     at the end of each action period."""
     from bcijax.sim import errp as ee
     from bcijax.sim import wam_reach
-    from bcijax.studies.jaquier_table2 import episode_config
+    from bcijax.sweeps.errp_protocol import episode_config
 
     config = episode_config(doc, log=True)
     n = config.n

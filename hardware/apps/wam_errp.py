@@ -53,7 +53,7 @@ class WamErrPApp:
     """
 
     def __init__(self, doc, source, start_rc=(3, 1), seed: int = 0, q_start_rad=None, start_tol_rad=0.05):
-        from bcijax.studies.jaquier_table2 import episode_config
+        from bcijax.sweeps.errp_protocol import episode_config
 
         self.config = config = episode_config(doc)
         self.n, self.source = config.n, source
