@@ -5,8 +5,12 @@
 #   ./run.sh test         runs the linter and the whole test suite (extra arguments go to pytest)
 #   ./run.sh bench        runs the benchmarks in benchmarks/
 #   ./run.sh ARGS...      runs the bcijax command line, e.g. ./run.sh study list
+# It works from any folder: the set-up, the tests and the benchmarks run in the repository, and the bcijax
+# command line in the folder it was started from, so that its file arguments and ./out are the user's.
 set -euo pipefail
+here=$PWD
 cd "$(dirname "$0")"
+repo=$PWD
 
 find_python() {
   for candidate in "${PYTHON:-}" python3.13 python3.12 python3.11 python3; do
@@ -21,7 +25,7 @@ find_python() {
   return 1
 }
 
-VENV=.venv
+VENV=$repo/.venv
 stamp=$(cksum pyproject.toml | cut -d' ' -f1)
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.bcijax-stamp" 2>/dev/null)" != "$stamp" ]; then
   python=$(find_python)
@@ -35,6 +39,7 @@ fi
 
 case "${1:-}" in
 "")
+  cd "$here"
   exec "$VENV/bin/bcijax" study all
   ;;
 test)
@@ -50,6 +55,7 @@ bench)
   for script in benchmarks/bench_*.py; do "$VENV/bin/python" "$script" "$@"; done
   ;;
 *)
+  cd "$here"
   exec "$VENV/bin/bcijax" "$@"
   ;;
 esac

@@ -15,6 +15,10 @@ bcijax replay RECORDING.csv [...]              recorded classifier output throug
                                                (bcijax.hardware.replay; --help lists its options)
 bcijax robot jaco2-pick-place|wam-errp [...]   the real-time loop on the arms, real or --sim
                                                (bcijax.hardware.robot; --help lists its options)
+bcijax cache info|clear                        the persistent compilation cache (bcijax.cache)
+
+Every command takes --cache-dir DIR (the compilation cache's folder; default $BCIJAX_CACHE_DIR, else
+$XDG_CACHE_HOME/bcijax/xla, else ~/.cache/bcijax/xla) and --no-cache, anywhere on the line.
 """
 
 from __future__ import annotations
@@ -29,7 +33,9 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import NamedTuple
 
+from bcijax import compilation
 from bcijax.errors import BcijaxError, InvalidParameter
 from bcijax.paramfile import NO_VALUE, ParamFileError
 
@@ -42,7 +48,11 @@ def _positive_int(text: str) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="bcijax", description="BCI shared control of 7-DOF arms in JAX")
+    parser = argparse.ArgumentParser(
+        prog="bcijax",
+        description="BCI shared control of 7-DOF arms in JAX",
+        epilog="--cache-dir DIR and --no-cache (the persistent compilation cache) go anywhere on the line",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     study = sub.add_parser("study", help="list or run the registered studies").add_subparsers(
         dest="action", required=True
@@ -52,6 +62,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("name")
     run.add_argument(
         "--trials", type=_positive_int, default=None, help="number of trials (default: the study's)"
+    )
+    run.add_argument(
+        "--full",
+        action="store_true",
+        help="the full size (the paper's, where the default is smaller)",
     )
     run.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
     run.add_argument("--out", type=Path, default=None, help="output folder (default ./out/NAME)")
@@ -86,6 +101,11 @@ def _parser() -> argparse.ArgumentParser:
     # listed for --help; main() hands everything after "replay" to bcijax.hardware.replay
     sub.add_parser("replay", help="replay recorded classifier output through a filter", add_help=False)
     sub.add_parser("robot", help="the real-time loop on the Jaco2 or the WAM (or --sim)", add_help=False)
+    cache = sub.add_parser("cache", help="the persistent compilation cache").add_subparsers(
+        dest="action", required=True
+    )
+    cache.add_parser("info", help="where the cache is, what it holds and its size bound")
+    cache.add_parser("clear", help="remove every compiled program from the cache")
     every = study.add_parser("all", help="run every study at its default size")
     every.add_argument("--seed", type=int, default=0)
     every.add_argument("--out", type=Path, default=Path("out"), help="parent folder (default ./out)")
@@ -95,9 +115,24 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+class StudyTime(NamedTuple):
+    """Where one study's wall time went."""
+
+    name: str
+    wall_s: float  # the whole study, s
+    compile: compilation.Reading  # its tracing, lowering and XLA compilation, and their counts
+
+    def describe(self) -> str:
+        c = self.compile
+        return (
+            f"{self.wall_s:.1f} s: compilation {c.seconds:.1f} s ({c.compilations} programs compiled, "
+            f"{c.cache_hits} from the cache), running {max(self.wall_s - c.seconds, 0.0):.1f} s"
+        )
+
+
 def _run_one(
     name: str, trials: int | None, seed: int, out: Path, params: Path | None = None, plant: str | None = None
-) -> None:
+) -> StudyTime:
     from bcijax import documents, studies
 
     study = studies.get(name)
@@ -110,7 +145,8 @@ def _run_one(
             print(f"[{name}] note: JAX had already started: MJX runs without its CPU flags", flush=True)
     n = study.default_trials if trials is None else trials
     doc = study.defaults() if params is None else documents.load(params, kind=study.kind)
-    start = time.perf_counter()
+    clock = compilation.process_clock()
+    before, start = clock.read(), time.perf_counter()
     print(f"[{name}] {study.description}", flush=True)
     if params is not None:
         print(f"[{name}] parameters from {params}", flush=True)
@@ -123,16 +159,19 @@ def _run_one(
     else:
         summary = study.run(n, seed, out, doc)
     print(f"[{name}] {summary}")
-    print(f"[{name}] wrote {out}/ in {time.perf_counter() - start:.1f} s", flush=True)
+    spent = StudyTime(name, time.perf_counter() - start, clock.read() - before)
+    print(f"[{name}] wrote {out}/ in {spent.describe()}", flush=True)
+    return spent
 
 
-def _run_captured(name: str, seed: int, out: Path) -> str:
-    """:func:`_run_one` in a worker process; returns what it printed (so that studies do not interleave)."""
+def _run_captured(name: str, seed: int, out: Path) -> tuple[str, StudyTime]:
+    """:func:`_run_one` in a worker process; returns what it printed (so that studies do not interleave)
+    and its time."""
     buffer = io.StringIO()
     with contextlib.redirect_stdout(buffer):
-        _run_one(name, None, seed, out)
+        spent = _run_one(name, None, seed, out)
     _release_compiled()
-    return buffer.getvalue()
+    return buffer.getvalue(), spent
 
 
 def _release_compiled() -> None:
@@ -152,30 +191,77 @@ def _quiet_worker() -> None:
     os.environ["BCIJAX_PROGRESS"] = "0"
 
 
+#: the main job's record of each study's time, read back to start the longest studies first next time
+TIMES_FILE = "study_times.csv"
+
+
+def _expected(out: Path, names: list[str]) -> dict[str, float]:
+    """Each study's expected time: the last main job's (``out/study_times.csv``) where there is one, else
+    the study's registered :attr:`~bcijax.studies.Study.expected_s`."""
+    from bcijax import studies
+
+    expected = {n: studies.get(n).expected_s for n in names}
+    try:
+        for line in (out / TIMES_FILE).read_text().splitlines()[1:]:
+            name, wall = line.split(",")[:2]
+            if name in expected:
+                expected[name] = float(wall)
+    except (OSError, ValueError):
+        pass
+    return expected
+
+
 def _run_all(seed: int, out: Path, jobs: int | None, names: list[str] | None = None) -> None:
     """Every registered study (or ``names``) at its default size, ``jobs`` at a time (default: per core).
 
     Compilation, which dominates most studies, runs on one core, so two studies side by side use a
-    2-core machine better than one after the other. Each study's output is printed whole, in the
-    registry's order; a study that fails stops the run with its error.
+    2-core machine better than one after the other. The longest studies start first (:func:`_expected`),
+    so that none is left running alone at the end. Each study's output is printed whole, in the
+    registry's order; a study that fails stops the run with its error. The programs they compile are
+    shared through the persistent compilation cache (:mod:`bcijax.cache`).
     """
-    from bcijax import studies
+    from bcijax import machine, studies
 
     names = list(studies.STUDIES) if names is None else [studies.get(n).name for n in names]
     jobs = min(jobs or _cores(), len(names))
+    expected = _expected(out, names)
+    order = sorted(names, key=lambda n: -expected[n])
     start = time.perf_counter()
+    times: dict[str, StudyTime] = {}
     if jobs == 1:
-        for name in names:
-            _run_one(name, None, seed, out / name)
+        for name in order:
+            times[name] = _run_one(name, None, seed, out / name)
             _release_compiled()
     else:
         context = multiprocessing.get_context("spawn")  # a fresh JAX in each worker
         with ProcessPoolExecutor(jobs, mp_context=context, initializer=_quiet_worker) as pool:
-            futures = {name: pool.submit(_run_captured, name, seed, out / name) for name in names}
+            futures = {name: pool.submit(_run_captured, name, seed, out / name) for name in order}
             for name in names:
-                print(futures[name].result(), end="", flush=True)
+                text, times[name] = futures[name].result()
+                print(text, end="", flush=True)
     total = time.perf_counter() - start
-    print(f"[bcijax] {len(names)} studies in {total:.1f} s ({jobs} at a time)", flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / TIMES_FILE).write_text(
+        "study,wall_s,compile_s,compiled,cache_hits\n"
+        + "".join(f"{t.name},{t.wall_s:.2f},{t.compile.seconds:.2f},{t.compile.compilations},"
+                  f"{t.compile.cache_hits}\n" for t in times.values())
+    )  # fmt: skip
+    print(f"[bcijax] study times on {machine.describe()}:", flush=True)
+    for spent in sorted(times.values(), key=lambda t: -t.wall_s):
+        print(f"[bcijax]   {spent.name:28s} {spent.describe()}")
+    compiled = sum(t.compile.seconds for t in times.values())
+    print(
+        f"[bcijax] {len(names)} studies in {total:.1f} s ({jobs} at a time, longest first; "
+        f"{compiled:.0f} s of their {sum(t.wall_s for t in times.values()):.0f} s compiling)",
+        flush=True,
+    )
+
+
+def _full_trials(name: str) -> int:
+    """The full size of study ``name``."""
+    from bcijax import studies
+
+    return studies.get(name).full
 
 
 def _params(args) -> None:
@@ -256,8 +342,62 @@ def _tune(args) -> None:
     print(f"[tune] {result.summary}{resumed}")
 
 
+def _cache_options(argv: list[str]) -> tuple[list[str], Path | None, bool]:
+    """``argv`` less ``--cache-dir DIR`` / ``--cache-dir=DIR`` and ``--no-cache`` (taken anywhere, so that
+    ``replay`` and ``robot``, which parse their own options, take them too), the folder named, and
+    whether the cache is off."""
+    rest: list[str] = []
+    folder: Path | None = None
+    off = False
+    args = iter(argv)
+    for arg in args:
+        if arg == "--":
+            rest += [arg, *args]
+            break
+        if arg == "--no-cache":
+            off = True
+        elif arg == "--cache-dir" or arg.startswith("--cache-dir="):
+            value = arg.partition("=")[2] if "=" in arg else next(args, None)
+            if not value:
+                raise BcijaxError("--cache-dir needs a folder")
+            folder = Path(value).expanduser()
+        else:
+            rest.append(arg)
+    return rest, folder, off
+
+
+def _cache(args, folder: Path | None) -> None:
+    from bcijax import cache
+
+    root = folder or cache.default_root()
+    if root is None:
+        print(f"the compilation cache is off (${cache.ENV}={os.environ.get(cache.ENV)})")
+        return
+    if args.action == "clear":
+        print(f"removed {cache.clear(root)} compiled programs from {root}")
+        return
+    i = cache.info(root)
+    bound = (
+        f"{cache.MAX_BYTES / 2**30:.1f} GiB per subfolder, least recently used programs removed first; "
+        f"the {cache.KEEP_PARTITIONS} most recently used subfolders kept"
+    )
+    print(f"cache: {i.root} (bound {bound})")
+    print(f"  {i.entries} compiled programs, {i.bytes / 2**20:.1f} MiB, in {i.partitions} subfolders")
+    print(f"  this jax/jaxlib/bcijax and CPU: {i.current.name}, {i.current_entries} programs")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        argv, cache_dir, no_cache = _cache_options(argv)
+        if argv[:1] != ["cache"] and argv[:2] not in (["study", "list"], ["params", "show"]):
+            from bcijax import cache
+
+            explicit = no_cache or cache_dir is not None or cache.ENV in os.environ
+            cache.enable(None if no_cache else cache_dir or cache.default_root(), explicit=explicit)
+    except BcijaxError as exc:
+        print(f"bcijax: error: {exc}", file=sys.stderr)
+        return 2
     if argv[:1] == ["replay"]:
         from bcijax.hardware import replay
 
@@ -278,6 +418,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "params":
             _params(args)
+        elif args.command == "cache":
+            _cache(args, cache_dir)
         elif args.command == "sweep":
             _sweep(args)
         elif args.command == "tune":
@@ -286,11 +428,14 @@ def main(argv: list[str] | None = None) -> int:
             from bcijax import studies
 
             for study in studies.STUDIES.values():
-                print(f"{study.name:24s} {study.description} (default trials: {study.default_trials})")
+                full = f", --full: {study.full}" if study.full != study.default_trials else ""
+                print(f"{study.name:24s} {study.description} (default trials: {study.default_trials}{full})")
         elif args.action == "run":
+            if args.full and args.trials is not None:
+                raise BcijaxError(f"--full and --trials {args.trials} both name a size: give one")
             _run_one(
                 args.name,
-                args.trials,
+                _full_trials(args.name) if args.full else args.trials,
                 args.seed,
                 args.out or Path("out") / args.name,
                 args.params,

@@ -94,6 +94,7 @@ def completed_run(seed: int, doc: Document, plant: str = "kinematic"):
     "end-effector path of one pick-and-place run coloured by control mode (seed Fig. 7)",
     kind="pick-place",
     plants=("kinematic", "mujoco", "mjx"),
+    expected_s=15.0,
 )
 def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinematic") -> str:
     index, completed, params, log = completed_run(seed, params, plant)

@@ -16,7 +16,7 @@ times as censored data, every unsuccessful run censored at the trial length, 120
 median and the restricted mean up to it, with 95% CIs: :func:`censored_times`), for ours and for the
 seed's 10 runs; the failure rate (Wilson 95% CI) and its causes, aborts per run, next to the seed's
 Table I (10 runs each). A sweep
-over the user's accuracy (``trials // 5`` runs per point; ``trials`` below 100) shows what kind of user
+over the user's accuracy (``trials // 5`` runs per point, at least one) shows what kind of user
 the seed's numbers imply. The default size is :data:`~bcijax.papers.gillini.TABLE1_TRIALS` runs per
 condition (the main job); ``--trials 1000`` is the full study (docs/pick-place.md).
 
@@ -220,9 +220,11 @@ def summarise(table: pd.DataFrame, limit_s: float = gillini.TIME_LIMIT_S) -> dic
     default_trials=gillini.TABLE1_TRIALS,
     kind="pick-place",
     plants=("kinematic", "mujoco", "mjx"),
+    expected_s=130.0,
+    full_trials=gillini.TABLE1_FULL_TRIALS,
 )
 def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinematic") -> str:
-    n_sweep = trials if trials < 100 else trials // gillini.SWEEP_DIVISOR
+    n_sweep = max(1, trials // gillini.SWEEP_DIVISOR)
     main_accuracy = user_accuracy(params)
     limit_s = trial_length_s(params)
     tables = {f: trials_tables(f, trials, n_sweep, seed, params, plant) for f in FILTERS}

@@ -83,9 +83,11 @@ FASTEST = {
     "user.reaction_s": 0.2,
 }
 FIT_FILTER, PREDICTED_FILTER = "cascade", "argmax"
-DEFAULT_TRIALS = 8  # runs per candidate
+DEFAULT_TRIALS = 4  # runs per candidate: a generation (POPULATION x 4 = 24 runs) is one chunk
+FULL_TRIALS = 8  # --full (the default before issue 25)
 GENERATIONS, POPULATION = 6, 6
-PREDICTION_FACTOR = 6  # prediction runs per point: this many times the runs per candidate
+PREDICTION_FACTOR = 6  # prediction runs per point: this many times the runs per candidate (one chunk)
+REEVAL_FACTOR = 3  # re-evaluation runs per point (the generation's best and the incumbent: one chunk)
 BOOTSTRAP_REPLICATES = 400
 BUDGET_RUNS = 4  # logged runs per user in the time budget
 
@@ -131,7 +133,9 @@ def calibration_spec(doc: Document, trials: int, seed: int, leaves=FREE) -> spec
         "objective": "pick-place",
         "seed": seed,
         "trials": trials,
-        "chunk": 2 * trials,  # the re-evaluation's two points: every evaluation runs one chunk shape
+        # every evaluation (a generation, a re-evaluation, a prediction) runs one chunk shape; at the default
+        # size it is PICK_PLACE_CHUNK, tune-cascade's (one compiled program per filter for both studies)
+        "chunk": max(POPULATION, PREDICTION_FACTOR) * trials,
         "vary": {p: dict(zip(("lo", "hi", "log"), PLAUSIBLE[p], strict=True)) for p in leaves},
         "tune": {"method": "calibrate"},
     }
@@ -235,6 +239,8 @@ def time_budget(trials: pd.DataFrame) -> dict:
     "fit the MI user to seed 000 Table I's with-filters row, predict the without-filters row",
     default_trials=DEFAULT_TRIALS,
     kind="pick-place",
+    expected_s=150.0,
+    full_trials=FULL_TRIALS,
 )
 def run(trials: int, seed: int, out: Path, params: Document) -> str:
     start = start_values(params)
@@ -249,7 +255,7 @@ def run(trials: int, seed: int, out: Path, params: Document) -> str:
         folder,
         generations=GENERATIONS,
         population=POPULATION,
-        reeval_trials=2 * trials,  # the incumbent is decided on twice the candidates' runs
+        reeval_trials=REEVAL_FACTOR * trials,  # the incumbent is decided on 3x the candidates' runs
     )
     boot = cb.bootstrap(cal, resampled(gillini.TABLE1_TIMES_S[FIT_FILTER]), BOOTSTRAP_REPLICATES, seed)
     curve = cb.profile(cal)

@@ -253,13 +253,18 @@ def _runner(model):
 
 def _at_rest(model, params, q0, p, R):
     """The first step's ``previous``: zeros shaped like one step's output (as srmtp.rollout starts)."""
-    if model.solver == "cholesky":
-        shapes = jax.eval_shape(lambda pr, q, pt, Rt: srmtp.step(model, pr, q, pt, Rt), params, q0, p, R)
-    else:
-        shapes = jax.eval_shape(
-            jax.vmap(lambda pr, q, pt, Rt: srmtp.step(model, pr, q, pt, Rt)), params, q0, p, R
-        )
+    spec = lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a))  # noqa: E731
+    shapes = _step_shapes(model, jax.tree.map(spec, (params, q0, p, R)))
     return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+
+@functools.lru_cache(maxsize=16)
+def _step_shapes(model, args):
+    """The shapes of one step's output for the argument shapes ``args`` (traced once per chunk shape and
+    configuration, not per chunk)."""
+    params, q0, p, R = args
+    step = lambda pr, q, pt, Rt: srmtp.step(model, pr, q, pt, Rt)  # noqa: E731
+    return jax.eval_shape(step if model.solver == "cholesky" else jax.vmap(step), params, q0, p, R)
 
 
 def _closed_loop(model, base: IKParams, sc, rows: np.ndarray, steps: int, chunk: int):
@@ -407,6 +412,7 @@ def summary_table(table: pd.DataFrame) -> pd.DataFrame:
     "closed-loop set-based IK at hard targets, both solvers and laws, judged by MuJoCo C on the whole arm",
     default_trials=32,
     kind="ik",
+    expected_s=80.0,
 )
 def run(trials: int, seed: int, out: Path, params: Document) -> str:
     table = runs(trials, seed, base=params.params.ik)

@@ -356,6 +356,7 @@ def _seed_rows(name, s):
     "per-subject ErrP decoders fitted to seed 001 Table 2 accuracies and actions; targets, Fig. 9 predicted",
     default_trials=200,
     kind="errp",
+    expected_s=40.0,
 )
 def run(trials: int, seed: int, out: Path, params: Document, subjects=None) -> str:
     subjects = jaquier.SUBJECTS if subjects is None else subjects

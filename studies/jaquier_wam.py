@@ -88,6 +88,7 @@ def arm_moves(model, params, q0, p_from, p_to, steps: int, plant: str):
     "one ErrP episode with the WAM pointing at the grid (IK, parabolic profile)",
     kind="wam-reach",
     plants=("kinematic", "mujoco", "mjx"),
+    expected_s=35.0,
 )
 def run(trials: int, seed: int, out: Path, params: Document, plant: str = "kinematic") -> str:
     doc = params

@@ -29,6 +29,7 @@ from bcijax import documents
 from bcijax.studies.output import save_table
 from bcijax.studies.registry import register
 from bcijax.sweeps import spec as specs
+from bcijax.sweeps.objectives import PICK_PLACE_CHUNK
 from bcijax.tuning import es
 
 ERRP_SPEC = {
@@ -57,7 +58,7 @@ CASCADE_BOUNDS = {
 CASCADE_SPEC = {
     "objective": "pick-place",
     "seed": 0,
-    "chunk": 12,
+    "chunk": PICK_PLACE_CHUNK,  # a generation (6 x 8 runs) is one chunk, compiled as the calibration's
     "vary": {
         f"cascade.{f}.{leaf}": {
             "lo": CASCADE_BOUNDS[leaf][0],
@@ -71,29 +72,38 @@ CASCADE_SPEC = {
         "minimize": "time_capped_s",
         "generations": 5,
         "population": 6,
-        "reeval_trials": 12,
-        "holdout_trials": 60,
+        "reeval_trials": 24,  # two points x 24: one chunk (at 8 trials per candidate)
+        "holdout_trials": 48,  # two points x 48: two chunks
     },
 }
 
 
-#: the studies' default trials per evaluation (their [tune] tables' sizes are for these)
-STUDY_TRIALS = {"tune-errp": 400, "tune-cascade": 10}
+#: the trials per evaluation their [tune] tables' sizes are for (the full size, --full); the main job's
+#: defaults are DEFAULT_TRIALS, the re-evaluations and hold-outs scaled with them
+STUDY_TRIALS = {"tune-errp": 400, "tune-cascade": 8}
+DEFAULT_TRIALS = {"tune-errp": 400, "tune-cascade": 4}
 #: tune-errp's second run: the greedy strategy's exploration probability tuned as well
 ERRP_EPSILON = {"inference.epsilon": {"lo": 0.0, "hi": 0.5}}
+
+
+def sized(raw: dict, name: str, trials: int, seed: int, doc: documents.Document, tag: str = "") -> specs.Spec:
+    """The tuning spec of ``raw`` at ``trials`` per evaluation; the re-evaluations and the hold-out are
+    sized in proportion (the ``[tune]`` table's sizes are for :data:`STUDY_TRIALS`), and a generation
+    fits in one chunk (at a small size the chunk shrinks with it: no padding to compute)."""
+    full = STUDY_TRIALS[name]
+    tune = dict(raw["tune"])
+    for key in ("reeval_trials", "holdout_trials"):
+        tune[key] = max(1, round(tune[key] * trials / full))
+    chunk = min(raw["chunk"], tune["population"] * trials)
+    raw = {**raw, "tune": tune, "chunk": chunk, "trials": trials, "seed": seed}
+    return specs.parse(raw, f"<study {name}{tag}>", base=doc)
 
 
 def _run(
     raw: dict, name: str, trials: int, out: Path, doc: documents.Document, seed: int, tag: str = ""
 ) -> str:
-    """One tuning run of ``raw`` at ``trials`` per evaluation; the re-evaluations and the hold-out are
-    sized in proportion (the ``[tune]`` table's sizes are for the study's default trials)."""
-    default = STUDY_TRIALS[name]
-    tune = dict(raw["tune"])
-    for key in ("reeval_trials", "holdout_trials"):
-        tune[key] = max(1, round(tune[key] * trials / default))
-    raw = {**raw, "tune": tune}
-    spec = specs.parse({**raw, "trials": trials, "seed": seed}, f"<study {name}{tag}>", base=doc)
+    """One tuning run of :func:`sized` ``raw``; writes its folder, the tuned file and the hold-out."""
+    spec = sized(raw, name, trials, seed, doc, tag)
     folder = out / f"tuning{tag}"
     shutil.rmtree(folder, ignore_errors=True)  # a study recomputes (bcijax tune resumes)
     result = es.tune_cmaes(spec, folder)
@@ -105,8 +115,9 @@ def _run(
 @register(
     "tune-errp",
     "CMA-ES on tau and p_c: fewest ErrP actions with a wrong-goal rate <= 5% (seed 001 mean online user)",
-    default_trials=STUDY_TRIALS["tune-errp"],
+    default_trials=DEFAULT_TRIALS["tune-errp"],
     kind="errp",
+    expected_s=60.0,
 )
 def run_errp(trials: int, seed: int, out: Path, params: documents.Document) -> str:
     main = _run(ERRP_SPEC, "tune-errp", trials, out, params, seed)
@@ -118,8 +129,10 @@ def run_errp(trials: int, seed: int, out: Path, params: documents.Document) -> s
 @register(
     "tune-cascade",
     "CMA-ES on both cascade filters (chi, threshold): shortest restricted mean pick-and-place time",
-    default_trials=STUDY_TRIALS["tune-cascade"],
+    default_trials=DEFAULT_TRIALS["tune-cascade"],
     kind="pick-place",
+    expected_s=60.0,
+    full_trials=STUDY_TRIALS["tune-cascade"],
 )
 def run_cascade(trials: int, seed: int, out: Path, params: documents.Document) -> str:
     return _run(CASCADE_SPEC, "tune-cascade", trials, out, params, seed)

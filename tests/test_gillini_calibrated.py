@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bcijax import documents
+from bcijax import documents, studies
 from bcijax.papers import gillini
 from bcijax.studies import gillini_table1_calibrated as g
 from bcijax.tuning import calibrate as cb
@@ -113,3 +113,20 @@ def test_the_study_is_registered_with_its_kind():
     assert study.kind == "pick-place" and study.default_trials == g.DEFAULT_TRIALS
     assert set(g.FREE) <= set(g.PLAUSIBLE) and all(lo < hi for lo, hi, _ in g.PLAUSIBLE.values())
     assert isinstance(g.observed(gillini.TABLE1_TIMES_S["cascade"])[0], cb.Proportion)
+
+
+def test_default_sizes_share_one_compiled_trial_with_tune_cascade():
+    """At the main job's sizes the calibration's evaluations and tune-cascade's run one chunk shape on
+    the same cascade document structure, so the compilation cache compiles their trial once; --full
+    gives the former default (8 runs per candidate)."""
+    from bcijax.studies import tune_showcase as ts
+
+    base = documents.defaults("pick-place")
+    ours = g.calibration_spec(g.condition(base, g.FIT_FILTER, g.start_values(base)), g.DEFAULT_TRIALS, 0)
+    theirs = ts.sized(ts.CASCADE_SPEC, "tune-cascade", studies.get("tune-cascade").default_trials, 0, base)
+    assert ours.chunk == theirs.chunk == g.POPULATION * g.DEFAULT_TRIALS
+    assert ours.base.config == theirs.base.config
+    # one generation, one re-evaluation and one prediction are a chunk each
+    assert g.PREDICTION_FACTOR * g.DEFAULT_TRIALS == ours.chunk == 2 * g.REEVAL_FACTOR * g.DEFAULT_TRIALS
+    assert studies.get("gillini-table1-calibrated").full == g.FULL_TRIALS == 8
+    assert theirs.tune["reeval_trials"] * 2 == theirs.chunk

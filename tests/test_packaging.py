@@ -1,9 +1,12 @@
 """Installing bcijax claims only the ``bcijax`` name; the CLI reaches the studies and the hardware tools."""
 
+import os
 import subprocess
 import sys
 import tomllib
 from pathlib import Path
+
+import pytest
 
 from bcijax import cli
 
@@ -43,3 +46,24 @@ def test_cli_replay_runs_the_hardware_tool_and_reports_bad_files(tmp_path, capsy
     bad.write_text("left,right\n0.5,0.5\n")
     assert cli.main(["replay", str(bad)]) == 2
     assert "columns=['left', 'right'] breaks the rule: must include p_left" in capsys.readouterr().err
+
+
+def test_run_sh_resolves_paths_where_the_user_stands(tmp_path):
+    """``/path/to/run.sh ARGS`` from another folder: file arguments are the user's (relative to where
+    they ran it), not the repository's."""
+    repo = Path(__file__).resolve().parent.parent
+    if not (repo / ".venv" / "bin" / "bcijax").exists():  # run.sh would build the environment first
+        pytest.skip("no .venv: the suite runs outside run.sh")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    shown = subprocess.run(
+        ["bash", str(repo / "run.sh"), "params", "show", "errp"], cwd=tmp_path, env=env,
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    (tmp_path / "mine.toml").write_text(shown)
+    checked = subprocess.run(
+        ["bash", str(repo / "run.sh"), "params", "check", "mine.toml"], cwd=tmp_path, env=env,
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert checked.returncode == 0, checked.stderr
+    assert "mine.toml: valid 'errp' parameter file" in checked.stdout
+    assert not (repo / "mine.toml").exists()

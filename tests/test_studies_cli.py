@@ -256,10 +256,15 @@ def test_study_all_in_two_processes_writes_what_one_process_writes(tmp_path, cap
     sequential = capsys.readouterr().out
     cli._run_all(0, tmp_path / "two", 2, names)
     parallel = capsys.readouterr().out
-    assert "2 studies in" in sequential and "(2 at a time)" in parallel
-    # each study's lines come whole and in the registry order given, whatever finished first
-    lines = [line.split("]")[0] for line in parallel.splitlines()[:-1]]
-    assert lines == ["[gillini-fig4"] * 3 + ["[gillini-fig1"] * 3
+    assert "2 studies in" in sequential and "(2 at a time, longest first" in parallel
+    # each study's lines come whole and in the registry order given, whatever finished first (the
+    # longest, by the registered expectation, starts first), then the times, longest first
+    lines = [line.split("]")[0] for line in parallel.splitlines()]
+    assert lines == ["[gillini-fig4"] * 3 + ["[gillini-fig1"] * 3 + ["[bcijax"] * 4
+    assert all(f"[bcijax]   {n}" in parallel for n in names)
+    times = pd.read_csv(tmp_path / "two" / cli.TIMES_FILE).set_index("study")
+    assert set(times.index) == set(names) and (times.wall_s > times.compile_s).all()
+    assert times.loc["gillini-fig4", "compiled"] + times.loc["gillini-fig4", "cache_hits"] > 0
     # the same tables (to float32 rounding: the workers start JAX without this test session's settings)
     for name in names:
         for csv in (tmp_path / "one" / name).glob("*.csv"):

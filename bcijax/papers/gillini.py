@@ -55,7 +55,7 @@ LIFT_M = 0.10
 #: The default synthetic user's 4-class accuracy (docs/mi-filters.md).
 USER_ACCURACY = 0.68
 #: gillini-table1: runs per condition at the default (quick) size, and at the full size (--trials 1000).
-TABLE1_TRIALS = 200
+TABLE1_TRIALS = 100
 TABLE1_FULL_TRIALS = 1000
 #: gillini-table1's accuracy sweep, with trials // SWEEP_DIVISOR runs per accuracy.
 SWEEP_ACCURACIES = (0.68, 0.80, 0.90, 0.95, 1.0)

@@ -14,15 +14,20 @@ with some joint; obstacle geoms are the collidable geoms outside that subtree (`
 them by name, e.g. without an object the gripper holds). Negative margins are violations.
 
 **Exact pre-filter.** A step is skipped for a pair only when a bound proves its distance above
-``exact_below_m``. Between two logged states ``q(s), q(t)`` a point ``x`` of geom ``g`` moves at most
+``exact_below_m``. Two bounds are used. The screen (:mod:`bcijax.sim.arm_screen`): at every step, in
+NumPy over the whole run, the distance between a box containing the arm geom and a box containing the
+obstacle, in the obstacle's frame; a step whose screen bound exceeds ``exact_below_m`` is not evaluated,
+and the bound (clipped at ``distmax_m``) stands for its distance. Then the path bound. Between two
+logged states ``q(s), q(t)`` a point ``x`` of geom ``g`` moves at most
 ``sum_j |q_j(t) - q_j(s)| rho_jg``: joint ``j`` (hinge) turns ``x`` on a circle about its axis of radius
 at most ``|x - anchor_j| <= rho_jg``, the length of the kinematic chain from the anchor to ``g``'s body
 plus ``|geom_pos| + geom_rbound`` (triangle inequality, configuration-free); a slide joint moves it by
 ``|dq_j|`` (``rho_jg = 1``). The obstacle is fixed and distance is 1-Lipschitz in that displacement, so
 ``d(t) >= d(s) - (L_g(t) - L_g(s))`` with the path length ``L_g(t) = sum_{u<t} |q(u+1) - q(u)| rho_g``.
 After evaluating ``d(s)`` the pair is next evaluated at the first ``t`` where that bound reaches
-``exact_below_m``. The reported worst distance of a pair is therefore exact wherever it is at most
-``exact_below_m`` and otherwise a value above it.
+``exact_below_m`` and the screen does not rule it out. The reported worst distance of a pair is
+therefore exact wherever it is at most ``exact_below_m`` and otherwise a value above it (a distance
+evaluated at some step, or a screen bound).
 
 MuJoCo's penetration depth is the minimum translation that separates the pair; for a capsule whose
 axis has passed the mid-plane of a thin box it reads less than the depth below the surface (docs/ik.md).
@@ -39,6 +44,7 @@ import mujoco
 import numpy as np
 
 from bcijax.errors import InvalidParameter, check_range
+from bcijax.sim import arm_screen
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,8 +184,9 @@ def distances(check: ArmCheck, q: np.ndarray, distmax_m: float = 0.05) -> np.nda
     return out
 
 
-def _pair_margins(check: ArmCheck, q: np.ndarray, distmax_m: float, exact_below_m: float):
-    """Worst distance per pair for one run ``q`` (T, nv), with the exact pre-filter (module docstring)."""
+def _pair_margins(check: ArmCheck, q: np.ndarray, distmax_m: float, exact_below_m: float, screen: bool):
+    """Worst distance per pair for one run ``q`` (T, nv), with the exact pre-filter (module docstring;
+    ``screen``: with the screen, else with the path bound alone)."""
     m = check.model
     d = mujoco.MjData(m)
     T = len(q)
@@ -189,9 +196,23 @@ def _pair_margins(check: ArmCheck, q: np.ndarray, distmax_m: float, exact_below_
     step = np.abs(np.diff(q, axis=0)) @ check.reach_m  # (T-1, n_arm) m, bound on each geom's motion
     path = np.zeros((step.shape[1], T))  # (n_arm, T) m, bound on each geom's path length up to each step
     np.cumsum(step.T, axis=1, out=path[:, 1:])
-    worst = np.full(P, np.inf)
-    worst_step = np.zeros(P, np.int64)
-    next_t = np.zeros(P, np.int64)
+    # the screen: steps whose bound exceeds exact_below_m are not evaluated; the bound stands for them
+    if screen:
+        bound = np.minimum(arm_screen.lower_bounds(m, q, check.pairs), distmax_m)  # (T, P) m
+    else:
+        bound = np.full((T, P), -np.inf)
+    near = bound <= exact_below_m
+    candidates = [np.flatnonzero(near[:, p]) for p in range(P)]
+    far = np.where(near, np.inf, bound)
+    worst_step = np.argmin(far, axis=0)
+    worst = far[worst_step, np.arange(P)]
+
+    def first_candidate(p: int, t: int) -> int:
+        """The first step from ``t`` on that the screen leaves to evaluate for pair ``p`` (T: none)."""
+        i = int(np.searchsorted(candidates[p], t))
+        return int(candidates[p][i]) if i < len(candidates[p]) else T
+
+    next_t = np.array([first_candidate(p, 0) for p in range(P)], np.int64)
     evaluated = 0
     while True:
         t = int(next_t.min())
@@ -208,12 +229,12 @@ def _pair_margins(check: ArmCheck, q: np.ndarray, distmax_m: float, exact_below_
             column = path[geom_of_pair[p]]
             # first t' > t whose bound dist - (L(t') - L(t)) can reach exact_below_m
             nxt = int(np.searchsorted(column, column[t] + (dist - exact_below_m), side="left"))
-            next_t[p] = max(t + 1, nxt)
+            next_t[p] = first_candidate(p, max(t + 1, nxt))
     return worst, worst_step, evaluated
 
 
-def _chunk_margins(check: ArmCheck, q: np.ndarray, distmax_m: float, exact_below_m: float):
-    out = [_pair_margins(check, qi, distmax_m, exact_below_m) for qi in q]
+def _chunk_margins(check: ArmCheck, q: np.ndarray, distmax_m: float, exact_below_m: float, screen: bool):
+    out = [_pair_margins(check, qi, distmax_m, exact_below_m, screen) for qi in q]
     return (
         np.array([o[0] for o in out]).reshape(len(q), -1),
         np.array([o[1] for o in out], dtype=np.int64).reshape(len(q), -1),
@@ -239,11 +260,14 @@ def judge(
     distmax_m: float = 0.05,
     exact_below_m: float = 0.005,
     processes: int = 1,
+    screen: bool = True,
 ) -> Margins:
     """Worst margins of every run: ``q`` (R, T, nv) rad, the logged joint angles, and ``qdot`` (R, T, nv)
     rad/s, the commanded velocities (time axis 1). ``processes > 1`` splits the runs over that many
     spawned processes (MuJoCo C per process). See the module docstring for the margins and the
-    pre-filter; ``exact_below_m`` must lie below ``distmax_m``.
+    pre-filter; ``exact_below_m`` must lie below ``distmax_m``. ``screen=False`` leaves out the screen
+    (the path bound alone, as before the screen: for benchmarks and tests; the margins within
+    ``exact_below_m`` are the same).
     """
     q = np.asarray(q, np.float64)
     qdot = np.asarray(qdot, np.float64)
@@ -262,13 +286,15 @@ def judge(
     R = len(q)
     processes = max(1, min(int(processes), R))
     if processes == 1:
-        dist, dist_step, evaluated = _chunk_margins(check, q, distmax_m, exact_below_m)
+        dist, dist_step, evaluated = _chunk_margins(check, q, distmax_m, exact_below_m, screen)
     else:
         parts = np.array_split(np.arange(R), processes)
         import multiprocessing
 
         with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_chunk_margins, check, q[i], distmax_m, exact_below_m) for i in parts]
+            futures = [
+                pool.submit(_chunk_margins, check, q[i], distmax_m, exact_below_m, screen) for i in parts
+            ]
             results = [f.result() for f in futures]
         dist, dist_step, evaluated = (np.concatenate([r[k] for r in results]) for k in range(3))
     # the dofs of the worst joint / velocity margin, as model dofs

@@ -272,7 +272,14 @@ def fit(
         incumbent_nll = float(min(re_nll[0], re_nll[1]))
         if progress:
             line = es.generation_line(
-                "calibrate", g, generations, nll[best], incumbent_nll, reeval_trials, spec, incumbent
+                "calibrate",
+                g,
+                generations,
+                f"NLL {nll[best]:.4g}",
+                f"NLL {incumbent_nll:.4g}",
+                reeval_trials,
+                spec,
+                incumbent,
             )
             print(line, flush=True)
     history = pd.DataFrame(rows)

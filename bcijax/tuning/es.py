@@ -76,6 +76,26 @@ class Goal(NamedTuple):
             f = f + self.then_weight * np.asarray(values[self.then], np.float64)
         return f
 
+    def describe(self, means: Mapping[str, np.ndarray], i: int) -> str:
+        """Point ``i`` of ``means`` in words: the metric's mean, each constraint's value against its
+        bound, and the penalty and fitness where a constraint is broken (the fitness is what CMA-ES
+        ranks: the metric plus the penalty)."""
+        value = lambda m: float(np.asarray(means[m], np.float64)[i])  # noqa: E731
+        parts = [f"{self.metric} {value(self.metric):.4g}"]
+        if self.then:
+            parts.append(f"then {self.then} {value(self.then):.4g}")
+        penalty = 0.0
+        for metric, bound in self.constraints:
+            excess = max(0.0, value(metric) - bound)
+            penalty += self.penalty * excess
+            parts.append(f"{metric} {value(metric):.4g} {'>' if excess > 0 else '<='} {bound:g}")
+        if penalty > 0:
+            fit = float(self.fitness({m: np.asarray(v)[i : i + 1] for m, v in means.items()})[0])
+            parts.append(f"infeasible: penalty {penalty:.4g}, fitness {fit:.4g}")
+        elif self.constraints:
+            parts.append("feasible")
+        return ", ".join(parts)
+
     def feasible(self, means: Mapping[str, np.ndarray]) -> np.ndarray:
         ok = np.ones(np.shape(means[self.metric]), bool)
         for metric, bound in self.constraints:
@@ -254,13 +274,13 @@ class Search:
 
 
 def generation_line(
-    tag: str, g: int, generations: int, best: float, incumbent: float, trials: int, spec, x
+    tag: str, g: int, generations: int, best: str, incumbent: str, trials: int, spec, x
 ) -> str:
-    """The progress line of generation ``g`` (0-based): the best candidate's score, the incumbent's on
-    ``trials`` fresh trials, and the incumbent's values ``x``."""
+    """The progress line of generation ``g`` (0-based): the best candidate (``best``, in words), the
+    incumbent's on ``trials`` fresh trials (``incumbent``) and the incumbent's values ``x``."""
     values = ", ".join(f"{v.path} = {x[j]:.4g}" for j, v in enumerate(spec.vary))
     return (
-        f"[{tag}] generation {g + 1}/{generations}: best candidate {best:.4g}, incumbent {incumbent:.4g} "
+        f"[{tag}] generation {g + 1}/{generations}: best candidate {best}; incumbent {incumbent} "
         f"on {trials} fresh trials ({values})"
     )
 
@@ -319,16 +339,17 @@ def tune_cmaes(spec: specs.Spec, out: Path, executor=None, progress: bool = True
         resumed += n
         re_fit = np.where(re_ok, s.goal.fitness(re_means) if re_means else np.inf, np.inf)
         # the incumbent (the start before any generation) changes only when beaten on the same fresh trials
-        if re_fit[0] < re_fit[1]:
-            incumbent, incumbent_fit = pts[best], re_fit[0]
-        else:
-            incumbent_fit = re_fit[1]
+        kept = 0 if re_fit[0] < re_fit[1] else 1
+        if kept == 0:
+            incumbent = pts[best]
+        incumbent_fit = re_fit[kept]
         row = {"generation": g, "kind": "incumbent", "candidate": -1, "valid": True, "fitness": incumbent_fit}
         row.update({v.path: incumbent[j] for j, v in enumerate(spec.vary)})
         rows.append(row)
         if progress:
+            said = s.goal.describe(re_means, kept) if re_means and re_ok[kept] else "not valid"
             line = generation_line(
-                "tune", g, s.generations, fit[best], incumbent_fit, s.reeval_trials, spec, incumbent
+                "tune", g, s.generations, s.goal.describe(means, best), said, s.reeval_trials, spec, incumbent
             )
             print(line, flush=True)
     history = pd.DataFrame(rows)
