@@ -46,7 +46,9 @@ def main() -> None:
         pick_place_trial.run_trials(config, params, keys, chunk_size=args.chunk)
         plain = time.perf_counter() - start
         part = jax.tree.map(lambda a: a[: args.chunk], batch)
-        _, joints = map_chunked(pick_place_trial._joints_fn(config), part, keys[: args.chunk], args.chunk)
+        _, joints = map_chunked(
+            pick_place_trial._joints_fn(config), part, keys[: args.chunk], chunk_size=args.chunk
+        )
         start = time.perf_counter()
         pick_place_trial.judged_trials(
             config,

@@ -43,10 +43,9 @@ confidence are the search's start (the seed's mean user by default).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import jax
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from scipy import stats as sps
@@ -55,7 +54,18 @@ from bcijax.papers import jaquier
 from bcijax.stats import mean_ci, proportion_ci
 from bcijax.studies.jaquier_figs import fixed_target_episodes
 from bcijax.studies.jaquier_table2 import START_FIXED, cell, episode_config
-from bcijax.studies.output import save_figure, save_table
+from bcijax.studies.jaquier_table2_figures import MODELS, TARGET, plot_actions, plot_maps
+from bcijax.studies.jaquier_table2_seed import (  # noqa: F401  (the study's names, as before the split)
+    CORRECT_SHARE,
+    TARGETS_TRIED,
+    SeedCounts,
+    held_out,
+    observed,
+    parametric_draw,
+    seed_counts,
+    separation,
+)
+from bcijax.studies.output import save_table
 from bcijax.studies.registry import register
 from bcijax.sweeps import spec as specs
 from bcijax.tuning import calibrate as cb
@@ -78,69 +88,6 @@ POPULATION = 8
 BOOTSTRAP = 200
 PREDICTION_FACTOR = 5
 #: Share of a run's actions with a correct true label assumed for the seed's counts (seed_counts).
-CORRECT_SHARE = 0.5
-TARGETS_TRIED = jaquier.FIXED_TARGETS_TRIED + jaquier.CHOSEN_TARGETS_TRIED
-TARGET = jaquier.TARGET_FIGS
-MODELS = ("default", "calibrated")
-
-
-class SeedCounts(NamedTuple):
-    """A subject's online accuracies as counts (:func:`seed_counts`)."""
-
-    actions: int  # actions of the reached targets' runs
-    correct_hits: int
-    correct_actions: int
-    error_hits: int
-    error_actions: int
-
-
-def seed_counts(s: jaquier.Subject) -> SeedCounts:
-    """The seed's online accuracies of subject ``s`` as counts: ``N = round(actions_mean * reached)``
-    actions, ``round(CORRECT_SHARE * N)`` of them with a correct label, the hits ``round(rate * n)``."""
-    total = round(s.actions_mean * (s.fixed_reached + s.chosen_reached))
-    n_c = int(np.floor(CORRECT_SHARE * total + 0.5))
-    n_e = total - n_c
-    return SeedCounts(total, round(s.online_tpr * n_c), n_c, round(s.online_tnr * n_e), n_e)
-
-
-def observed(s: jaquier.Subject) -> cb.Observed:
-    """The fitted statistics of subject ``s``: both online accuracies and the actions per target."""
-    c = seed_counts(s)
-    reached = s.fixed_reached + s.chosen_reached
-    return (
-        cb.Proportion("online_tpr", "decoder_tpr", c.correct_hits, c.correct_actions),
-        cb.Proportion("online_tnr", "decoder_tnr", c.error_hits, c.error_actions),
-        cb.Sample("actions", "n_actions", float(s.actions_mean), float(s.actions_std), reached, "success"),
-    )
-
-
-def held_out(s: jaquier.Subject) -> cb.Observed:
-    """The predicted, never fitted, statistic of ``s``: its reached targets of the 4 it tried."""
-    return (cb.Proportion("reached", "success", s.fixed_reached + s.chosen_reached, TARGETS_TRIED),)
-
-
-def parametric_draw(obs: cb.Observed):
-    """``draw(rng)`` for :func:`bootstrap`: the seed's statistics redrawn at their sample sizes (a
-    binomial count at the seed's proportion; a normal mean with the seed's std / sqrt(n) and a std from
-    the chi-square law with n - 1 degrees of freedom)."""
-
-    def draw(rng: np.random.Generator) -> cb.Observed:
-        out = []
-        for c in obs:
-            if isinstance(c, cb.Proportion):
-                out.append(c._replace(k=int(rng.binomial(c.n, c.k / c.n))))
-            else:
-                mean = rng.normal(c.mean, c.std / np.sqrt(c.n))
-                std = c.std * np.sqrt(rng.chisquare(c.n - 1) / (c.n - 1))
-                out.append(c._replace(mean=float(mean), std=float(std)))
-        return tuple(out)
-
-    return draw
-
-
-def separation(tpr, tnr) -> np.ndarray:
-    """``d = Phi^-1(tpr) + Phi^-1(tnr)``: what a calibrated decoder's behaviour depends on."""
-    return sps.norm.ppf(np.asarray(tpr, np.float64)) + sps.norm.ppf(np.asarray(tnr, np.float64))
 
 
 def make_spec(params: Document, trials: int, seed: int) -> specs.Spec:
@@ -405,8 +352,8 @@ def run(trials: int, seed: int, out: Path, params: Document, subjects=None) -> s
     save_table(pd.concat(boots), out, "calibrated_bootstrap")
     save_table(pd.DataFrame(visits), out, "calibrated_fig9_visits")
     save_table(pd.DataFrame(visit_rows), out, "calibrated_fig9_runs")
-    _plot(act_table, pred_table, list(subjects), out)
-    _plot_maps(maps, list(subjects), n, out)
+    plot_actions(act_table, pred_table, list(subjects), out)
+    plot_maps(maps, list(subjects), n, out)
     parts = []
     for name in subjects:
         f = fit_table[fit_table.subject == name].set_index("leaf")
@@ -428,55 +375,3 @@ def run(trials: int, seed: int, out: Path, params: Document, subjects=None) -> s
         f"{together.seed:.0f} or more of {TARGETS_TRIED * len(subjects)} targets reached with probability "
         f"{together.p_seed_or_more:.3f} (calibrated)"
     )
-
-
-def _plot(act: pd.DataFrame, pred: pd.DataFrame, subjects: list[str], out: Path) -> None:
-    """Per subject: the seed's actions per target and reached fraction with their sample-size
-    intervals, and both decoders' with the 95% CI of the simulated value (thick) and the 95% interval
-    where a seed-sized sample's statistic would fall (thin, :func:`prediction_intervals`)."""
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    styles = {"seed": ("D", -0.25, "k"), "default": ("s", 0.0, "C0"), "calibrated": ("o", 0.25, "C1")}
-    labels = {
-        "seed": "seed (95% t interval over its targets; Clopper-Pearson of 4)",
-        "default": "bcijax default (reported online rates): 95% CI; thin: where the seed's value would fall",
-        "calibrated": "bcijax calibrated (fitted decoder): the same",
-    }
-    x = np.arange(len(subjects))
-    panels = (
-        ("actions_mean", "actions_lo", "actions_hi", ("actions", "mean"), 1.0),
-        ("success", "success_lo", "success_hi", ("reached", "k"), 1.0 / TARGETS_TRIED),
-    )
-    for model, (fmt, dx, colour) in styles.items():
-        rows = act[act.decoder == model].set_index("subject").loc[subjects]
-        for ax, (col, lo, hi, (name, stat), scale) in zip(axes, panels, strict=True):
-            err = np.stack([rows[col] - rows[lo], rows[hi] - rows[col]])
-            ax.errorbar(
-                x + dx, rows[col], yerr=err, fmt=fmt, color=colour, capsize=3, lw=2, label=labels[model]
-            )
-            if model == "seed":
-                continue
-            p = pred[(pred.decoder == model) & (pred.name == name) & (pred.statistic == stat)]
-            p = p.set_index("subject").loc[subjects]
-            ax.vlines(x + dx + 0.06, p.lo * scale, p.hi * scale, color=colour, lw=0.8)
-    axes[0].set(ylabel="actions per reached target", title="fitted: actions per reached target")
-    axes[1].set(ylabel="reached targets (fraction of 4)", title="predicted: reached targets", ylim=(0, 1.05))
-    for ax in axes:
-        ax.set_xticks(x, subjects)
-    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=1, fontsize=7)
-    fig.tight_layout(rect=(0, 0.14, 1, 1))
-    save_figure(fig, out, "calibrated_table2")
-
-
-def _plot_maps(maps: dict, subjects: list[str], n: int, out: Path) -> None:
-    fig, axes = plt.subplots(len(MODELS), len(subjects), figsize=(2.8 * len(subjects), 5.6), squeeze=False)
-    for i, model in enumerate(MODELS):
-        for j, name in enumerate(subjects):
-            ax = axes[i, j]
-            im = ax.imshow(maps[name, model], cmap="jet", vmin=0, vmax=1)
-            ax.plot(TARGET[1] - 1, TARGET[0] - 1, "w*", ms=10)
-            ax.plot(START_FIXED[1] - 1, START_FIXED[0] - 1, "wo", mfc="none", ms=9)
-            ax.set_xticks(range(n), range(1, n + 1))
-            ax.set_yticks(range(n), range(1, n + 1))
-            ax.set_title(f"{name}, {model}", fontsize=8)
-    fig.colorbar(im, ax=axes, fraction=0.02)
-    save_figure(fig, out, "calibrated_fig9")

@@ -3,6 +3,7 @@ draws, and the whole study at a tiny size (short trials, two generations) writin
 
 import statistics
 
+import jax
 import numpy as np
 import pandas as pd
 import pytest
@@ -57,15 +58,33 @@ def tiny(tmp_path_factory):
         ("BOOTSTRAP_REPLICATES", 20),
     ):
         patch.setattr(g, name, value)
+    compiled = []  # the programs XLA compiled during the run (each distinct one should compile once)
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, _, fun_name=None, **__: (
+            compiled.append(fun_name)
+            if event == "/jax/core/compile/backend_compile_duration" and recording
+            else None
+        )
+    )
+    recording = True
     try:
         summary = g.run(2, 0, out, doc)
     finally:
+        recording = False
         patch.undo()
-    return out, summary
+    return out, summary, compiled
+
+
+def test_each_distinct_trial_compiles_once(tiny):
+    """One trial program per filter for the whole study (compiled for each JAX device the sweep runner
+    puts a chunk on: the suite runs two CPU devices, the command line one): no recompilation per
+    generation, per re-evaluation, per prediction point or per condition's spec (they share one chunk
+    shape). Recompiling per evaluation would compile it 14 times here."""
+    assert 2 <= tiny[2].count("jit(trial)") <= 2 * jax.local_device_count(), tiny[2]
 
 
 def test_the_study_writes_its_tables_and_figure(tiny):
-    out, summary = tiny
+    out, summary, _ = tiny
     assert "fitted on the with-filters row" in summary
     for name in (
         "fit",
@@ -86,7 +105,7 @@ def test_the_study_writes_its_tables_and_figure(tiny):
 
 
 def test_the_predictions_and_the_time_budget_are_consistent(tiny):
-    out, _ = tiny
+    out, _, _ = tiny
     pred = pd.read_csv(out / "prediction.csv")
     expected = {("seed Table I", f) for f in ("cascade", "argmax")} | {
         (name, f) for name, (_, filters) in g.points({}).items() for f in filters
