@@ -180,6 +180,7 @@ def summary_table(table: pd.DataFrame) -> pd.DataFrame:
     default_trials=32,
     kind="ik",
     expected_s=80.0,
+    full_trials=2500,  # 2,500 scenarios x 4 solver/law: the 10,000-run study
 )
 def run(trials: int, seed: int, out: Path, params: Document) -> str:
     table = runs(trials, seed, base=params.params.ik)

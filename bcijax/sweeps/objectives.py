@@ -73,11 +73,12 @@ def trial_length_s(base: documents.Document) -> float:
     return float(dt * dt.dtype.type(base.config["n_filter_steps"]))
 
 
-#: Trials per compiled call of the ``pick-place`` objective in the studies that tune or calibrate on it
-#: (``tune-cascade``, ``gillini-table1-calibrated``): one chunk shape, so one compiled program per filter,
-#: shared between them through the compilation cache; and the fastest per trial of the sizes measured
-#: on the 2-core machine (cascade, 120 s trials: 127 ms a trial in chunks of 16, 87 ms in chunks of 48,
-#: 115 ms in chunks of 128).
+#: The largest chunk (trials per compiled call) of the ``pick-place`` objective in the studies that tune
+#: or calibrate on it (``tune-cascade``, ``gillini-table1-calibrated``): each makes a generation one
+#: chunk, at most this, and at their default sizes both run chunks of 24 (one compiled program per
+#: filter, shared through the compilation cache). 48 runs the cheapest trials of the sizes measured
+#: (``benchmarks/bench_chunk.py``, one core: 205 ms a trial in chunks of 16, 152 ms in chunks of 48;
+#: both cores: 127, 87 and 115 ms in chunks of 16, 48 and 128).
 PICK_PLACE_CHUNK = 48
 
 #: the pick-place objectives' completion time: censored at the trial length where not completed
