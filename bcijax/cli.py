@@ -257,13 +257,6 @@ def _run_all(seed: int, out: Path, jobs: int | None, names: list[str] | None = N
     )
 
 
-def _full_trials(name: str) -> int:
-    """The full size of study ``name``."""
-    from bcijax import studies
-
-    return studies.get(name).full
-
-
 def _params(args) -> None:
     from bcijax import documents, studies
 
@@ -431,11 +424,13 @@ def main(argv: list[str] | None = None) -> int:
                 full = f", --full: {study.full}" if study.full != study.default_trials else ""
                 print(f"{study.name:24s} {study.description} (default trials: {study.default_trials}{full})")
         elif args.action == "run":
+            from bcijax import studies
+
             if args.full and args.trials is not None:
                 raise BcijaxError(f"--full and --trials {args.trials} both name a size: give one")
             _run_one(
                 args.name,
-                _full_trials(args.name) if args.full else args.trials,
+                studies.get(args.name).full if args.full else args.trials,
                 args.seed,
                 args.out or Path("out") / args.name,
                 args.params,

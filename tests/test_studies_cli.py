@@ -109,6 +109,9 @@ def test_cli_list(capsys):
     out = capsys.readouterr().out
     for name in EXPECTED:
         assert name in out
+    # the studies whose main-job default is smaller than their full size show both
+    assert "gillini-table1           closed" in out and "(default trials: 100, --full: 1000)" in out
+    assert "(default trials: 32, --full: 2500)" in out
 
 
 def test_cli_run_writes_into_out(tmp_path, capsys):
@@ -123,6 +126,8 @@ def test_cli_errors(capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["study", "run", "gillini-fig1", "--trials", "0"])
     assert exc.value.code == 2
+    assert cli.main(["study", "run", "gillini-fig1", "--full", "--trials", "3"]) == 2
+    assert "--full and --trials 3 both name a size" in capsys.readouterr().err
 
 
 def test_ik_safety_scenarios_are_hard_and_judged(tmp_path):
