@@ -75,11 +75,10 @@ def cpu_features() -> str:
 
 @functools.lru_cache(maxsize=1)
 def sources_digest() -> str:
-    """SHA-256 of bcijax's Python sources (the library, the studies and the hardware package), by their
-    paths inside the package: the same code in another clone gives the same digest."""
+    """SHA-256 of bcijax's Python sources (the library, the studies and the hardware package,
+    :func:`digest_of`): the same code in another clone gives the same digest."""
     import bcijax
 
-    h = hashlib.sha256()
     roots = {Path(bcijax.__file__).resolve().parent}
     for extra in ("bcijax.studies", "bcijax.hardware"):
         try:
@@ -87,7 +86,14 @@ def sources_digest() -> str:
             roots.add(Path(module.__file__).resolve().parent)
         except ImportError:
             pass
-    for root in sorted(roots):
+    return digest_of(roots)
+
+
+def digest_of(roots) -> str:
+    """SHA-256 of the ``*.py`` files under ``roots``, each named by its path below its root (with the
+    root's own name): independent of where the roots lie."""
+    h = hashlib.sha256()
+    for root in sorted(Path(r) for r in roots):
         for path in sorted(root.rglob("*.py")):
             h.update(f"{root.name}/{path.relative_to(root).as_posix()}".encode())
             h.update(path.read_bytes())

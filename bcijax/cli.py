@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import csv
 import gc
 import io
 import multiprocessing
@@ -202,11 +203,11 @@ def _expected(out: Path, names: list[str]) -> dict[str, float]:
 
     expected = {n: studies.get(n).expected_s for n in names}
     try:
-        for line in (out / TIMES_FILE).read_text().splitlines()[1:]:
-            name, wall = line.split(",")[:2]
-            if name in expected:
-                expected[name] = float(wall)
-    except (OSError, ValueError):
+        with open(out / TIMES_FILE, newline="") as f:
+            for row in csv.DictReader(f):
+                if row["study"] in expected:
+                    expected[row["study"]] = float(row["wall_s"])
+    except (OSError, ValueError, KeyError):
         pass
     return expected
 
@@ -241,11 +242,12 @@ def _run_all(seed: int, out: Path, jobs: int | None, names: list[str] | None = N
                 print(text, end="", flush=True)
     total = time.perf_counter() - start
     out.mkdir(parents=True, exist_ok=True)
-    (out / TIMES_FILE).write_text(
-        "study,wall_s,compile_s,compiled,cache_hits\n"
-        + "".join(f"{t.name},{t.wall_s:.2f},{t.compile.seconds:.2f},{t.compile.compilations},"
-                  f"{t.compile.cache_hits}\n" for t in times.values())
-    )  # fmt: skip
+    with open(out / TIMES_FILE, "w", newline="") as f:
+        rows = csv.writer(f)
+        rows.writerow(["study", "wall_s", "compile_s", "compiled", "cache_hits"])
+        for t in times.values():
+            c = t.compile
+            rows.writerow([t.name, f"{t.wall_s:.2f}", f"{c.seconds:.2f}", c.compilations, c.cache_hits])
     print(f"[bcijax] study times on {machine.describe()}:", flush=True)
     for spent in sorted(times.values(), key=lambda t: -t.wall_s):
         print(f"[bcijax]   {spent.name:28s} {spent.describe()}")

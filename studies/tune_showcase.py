@@ -80,7 +80,7 @@ CASCADE_SPEC = {
 
 #: the trials per evaluation their [tune] tables' sizes are for (the full size, --full); the main job's
 #: defaults are DEFAULT_TRIALS, the re-evaluations and hold-outs scaled with them
-STUDY_TRIALS = {"tune-errp": 400, "tune-cascade": 8}
+FULL_TRIALS = {"tune-errp": 400, "tune-cascade": 8}
 DEFAULT_TRIALS = {"tune-errp": 400, "tune-cascade": 4}
 #: tune-errp's second run: the greedy strategy's exploration probability tuned as well
 ERRP_EPSILON = {"inference.epsilon": {"lo": 0.0, "hi": 0.5}}
@@ -88,9 +88,9 @@ ERRP_EPSILON = {"inference.epsilon": {"lo": 0.0, "hi": 0.5}}
 
 def sized(raw: dict, name: str, trials: int, seed: int, doc: documents.Document, tag: str = "") -> specs.Spec:
     """The tuning spec of ``raw`` at ``trials`` per evaluation; the re-evaluations and the hold-out are
-    sized in proportion (the ``[tune]`` table's sizes are for :data:`STUDY_TRIALS`), and a generation
+    sized in proportion (the ``[tune]`` table's sizes are for :data:`FULL_TRIALS`), and a generation
     fits in one chunk (at a small size the chunk shrinks with it: no padding to compute)."""
-    full = STUDY_TRIALS[name]
+    full = FULL_TRIALS[name]
     tune = dict(raw["tune"])
     for key in ("reeval_trials", "holdout_trials"):
         tune[key] = max(1, round(tune[key] * trials / full))
@@ -132,7 +132,7 @@ def run_errp(trials: int, seed: int, out: Path, params: documents.Document) -> s
     default_trials=DEFAULT_TRIALS["tune-cascade"],
     kind="pick-place",
     expected_s=60.0,
-    full_trials=STUDY_TRIALS["tune-cascade"],
+    full_trials=FULL_TRIALS["tune-cascade"],
 )
 def run_cascade(trials: int, seed: int, out: Path, params: documents.Document) -> str:
     return _run(CASCADE_SPEC, "tune-cascade", trials, out, params, seed)

@@ -108,9 +108,18 @@ def test_partition_changes_with_versions(monkeypatch, tmp_path):
     assert cache.partition(tmp_path) == before
 
 
-def test_sources_digest_does_not_depend_on_the_clone_path():
-    text = cache.partition_key()
-    assert str(Path(cache.__file__).resolve().parent.parent) not in text
+def test_sources_digest_does_not_depend_on_the_clone_path(tmp_path):
+    """The same sources in two clones digest alike; one changed byte changes the digest."""
+    import shutil
+
+    package = Path(cache.__file__).resolve().parent
+    for clone in ("a", "b"):
+        shutil.copytree(package, tmp_path / clone / "bcijax", ignore=shutil.ignore_patterns("__pycache__"))
+    a, b = tmp_path / "a" / "bcijax", tmp_path / "b" / "bcijax"
+    assert cache.digest_of([a]) == cache.digest_of([b])
+    assert cache.digest_of([package]) == cache.digest_of([a])
+    (b / "cache.py").write_text((b / "cache.py").read_text() + "\n")
+    assert cache.digest_of([a]) != cache.digest_of([b])
 
 
 def test_entry_of_another_version_is_not_read(tmp_path, monkeypatch):

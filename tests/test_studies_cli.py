@@ -276,3 +276,23 @@ def test_study_all_in_two_processes_writes_what_one_process_writes(tmp_path, cap
             pd.testing.assert_frame_equal(
                 pd.read_csv(csv), pd.read_csv(tmp_path / "two" / name / csv.name), rtol=0, atol=1e-6
             )
+
+
+def test_main_job_order_comes_from_the_last_run(tmp_path):
+    """The main job starts the longest studies first: by the last run's out/study_times.csv where there
+    is one (a study missing from it, or a broken file, keeps its registered expectation)."""
+    from bcijax import studies
+
+    names = ["gillini-fig4", "gillini-table1"]
+    registered = cli._expected(tmp_path, names)
+    assert registered == {n: studies.get(n).expected_s for n in names}
+    assert registered["gillini-table1"] > registered["gillini-fig4"]
+    (tmp_path / cli.TIMES_FILE).write_text(
+        "study,wall_s,compile_s,compiled,cache_hits\ngillini-fig4,500.0,1,2,3\n"
+    )
+    assert cli._expected(tmp_path, names) == {
+        "gillini-fig4": 500.0,
+        "gillini-table1": registered["gillini-table1"],
+    }
+    (tmp_path / cli.TIMES_FILE).write_text("garbage\n1,2\n")
+    assert cli._expected(tmp_path, names) == registered

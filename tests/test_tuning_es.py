@@ -26,6 +26,12 @@ def test_fitness_closed_form():
     np.testing.assert_array_equal(goal.feasible(means), [True, False])
     maximise = es.Goal("p_max", -1.0, None, 0.0, (), 0.0)
     np.testing.assert_allclose(maximise.fitness(means), [-0.9, -0.9])
+    # the progress line's words: the metric, each constraint against its bound, the penalty apart
+    assert goal.describe(means, 0) == "n_actions 10, then p_max 0.9, wrong_goal 0.04 <= 0.05, feasible"
+    assert goal.describe(means, 1) == (
+        "n_actions 10, then p_max 0.9, wrong_goal 0.07 > 0.05, infeasible: penalty 20, fitness 30.45"
+    )
+    assert maximise.describe(means, 0) == "p_max 0.9"
 
 
 @pytest.fixture(scope="module")

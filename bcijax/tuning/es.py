@@ -84,14 +84,12 @@ class Goal(NamedTuple):
         parts = [f"{self.metric} {value(self.metric):.4g}"]
         if self.then:
             parts.append(f"then {self.then} {value(self.then):.4g}")
-        penalty = 0.0
         for metric, bound in self.constraints:
-            excess = max(0.0, value(metric) - bound)
-            penalty += self.penalty * excess
-            parts.append(f"{metric} {value(metric):.4g} {'>' if excess > 0 else '<='} {bound:g}")
-        if penalty > 0:
-            fit = float(self.fitness({m: np.asarray(v)[i : i + 1] for m, v in means.items()})[0])
-            parts.append(f"infeasible: penalty {penalty:.4g}, fitness {fit:.4g}")
+            parts.append(f"{metric} {value(metric):.4g} {'>' if value(metric) > bound else '<='} {bound:g}")
+        point = {m: np.asarray(v)[i : i + 1] for m, v in means.items()}
+        fit, score = float(self.fitness(point)[0]), float(self.score(point)[0])
+        if fit > score:
+            parts.append(f"infeasible: penalty {fit - score:.4g}, fitness {fit:.4g}")
         elif self.constraints:
             parts.append("feasible")
         return ", ".join(parts)
