@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bcijax.ik import kinematics, srmtp
+from bcijax.ik import fast, kinematics, srmtp
 from bcijax.robots import arm_limits, load_model
 
 MJ = load_model("jaco2_table")
@@ -26,10 +26,10 @@ T = 60
 def _roll(q0, p, R):
     def body(carry, _):
         q, prev = carry
-        out = srmtp.step(MODEL, PARAMS, q, p, R, previous=prev)
+        out = fast.step(MODEL, PARAMS, q, p, R, previous=prev)  # plain: srmtp.step under vmap is batch-last
         return (q + out.qdot * PARAMS.dt_s, out), (q, out.sigma)
 
-    shapes = jax.eval_shape(lambda: srmtp.step(MODEL, PARAMS, q0, p, R))
+    shapes = jax.eval_shape(lambda: fast.step(MODEL, PARAMS, q0, p, R))
     at_rest = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
     return jax.lax.scan(body, (q0, at_rest), None, length=T)[1]
 

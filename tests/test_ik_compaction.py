@@ -62,9 +62,9 @@ def test_compacted_batch_step_equals_one_arm_at_a_time_over_several_chunks():
     assert not need.all()  # and arms that keep their all-free mode
 
     def two_steps(k, q, p, R):  # the second step has a previous output (hysteresis, saturation)
-        prm = params._replace(k_pos=k)
-        first = srmtp.step(MODEL, prm, q, p, R)
-        second = srmtp.step(MODEL, prm, q + first.qdot * prm.dt_s, p, R, previous=first)
+        prm = params._replace(k_pos=k)  # the plain fast path (srmtp.step under vmap runs batch-last)
+        first = fast.step(MODEL, prm, q, p, R)
+        second = fast.step(MODEL, prm, q + first.qdot * prm.dt_s, p, R, previous=first)
         return first, second
 
     batch = jax.jit(two_steps)(k_pos, q.T, p.T, jnp.moveaxis(R, 0, -1))

@@ -133,7 +133,8 @@ def test_batch_axes_last_equal_one_arm_at_a_time():
     p_t = np.asarray(p) + rng.normal(0, 0.2, (5, 3))
     step = jax.jit(lambda qi, pi, Ri: srmtp.step(model, SCENE, qi, pi, Ri))
     batched = step(jnp.asarray(q.T), jnp.asarray(p_t.T), jnp.moveaxis(R, 0, -1))
-    one_by_one = jax.vmap(step)(jnp.asarray(q), p_t, R)
+    # the plain fast path on one arm, vmapped (srmtp.step under vmap would run batch-last itself)
+    one_by_one = jax.vmap(lambda qi, pi, Ri: fast.step(model, SCENE, qi, pi, Ri))(jnp.asarray(q), p_t, R)
     np.testing.assert_allclose(np.asarray(batched.qdot).T, one_by_one.qdot, atol=1e-12)
     np.testing.assert_array_equal(np.asarray(batched.active).T, one_by_one.active)
 

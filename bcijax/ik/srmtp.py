@@ -72,7 +72,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from bcijax.ik import fast, kinematics, quaternion  # noqa: F401  (kinematics, quaternion: re-exported)
+from bcijax.ik import fast, kinematics, native_batch, quaternion  # noqa: F401  (kinematics, quaternion: re-exported)
 from bcijax.ik.priority import (  # noqa: F401  (re-exported: the public names of the IK)
     LEVELS,
     ROTATION_TOL,
@@ -200,8 +200,8 @@ def step(
     :class:`~bcijax.errors.InvalidParameter`; traced (inside jit), the step returns ``qdot = 0`` and
     ``invalid = True``, with the errors measured to the current pose.
     """
-    if model.solver == "cholesky":
-        return fast.step(model, params, q, p_target, R_target, frame, previous)
+    if model.solver == "cholesky":  # batch-last under jax.vmap (bcijax.ik.native_batch)
+        return native_batch.step(model, params, q, p_target, R_target, frame, previous)
     o = opening(model, params, q, p_target, R_target, frame)
     if model.law == "srmtp":  # J_k^# does not depend on the mode: once per step
         level_pinvs = [

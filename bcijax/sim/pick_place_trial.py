@@ -526,17 +526,19 @@ def run_trials(
     """Summaries of one trial per PRNG key (``keys``: (n, 2)), as NumPy arrays with leading axis n.
 
     ``params`` is shared by every trial, or (``per_trial``) has a leading axis n on every leaf, e.g. a
-    sweep over the user's accuracy in one batch. Shared parameters are broadcast to n, so both forms run
-    the same vmapped, jitted function: one compilation per ``config`` and chunk size. The batch runs in
-    chunks of ``chunk_size`` (:func:`bcijax.batch.map_chunked`).
+    sweep over the user's accuracy in one batch. Shared parameters stay shared (traced, not broadcast),
+    so the IK runs the batch in its batch-last layout with the mode-search compaction
+    (:mod:`bcijax.ik.native_batch`); per-trial parameters do too, except per-trial spheres. One
+    compilation per ``config``, chunk size and form. The batch runs in chunks of ``chunk_size``
+    (:func:`bcijax.batch.map_chunked`).
     """
     if config.log:
         raise InvalidParameter("config.log", True, "run_trials returns summaries only: use trial() for a log")
-    n = int(np.shape(keys)[0])
-    if not per_trial:
-        params = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
     check_trial_params(config, params)
-    return map_chunked(_summary_fn(config), params, keys, chunk_size=chunk_size, progress=progress)
+    if per_trial:
+        return map_chunked(_summary_fn(config), params, keys, chunk_size=chunk_size, progress=progress)
+    fn = _summary_fn(config)
+    return map_chunked(fn, keys, shared=(params,), chunk_size=chunk_size, progress=progress)
 
 
 @functools.lru_cache(maxsize=16)
