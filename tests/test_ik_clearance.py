@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 from arm_configs import random_configs
+from segment_reference import reference_distance
 
 from bcijax.errors import InvalidParameter
 from bcijax.ik.clearance import (
@@ -141,8 +142,9 @@ def segment_ends(model, pairs, q):
 
 
 def numpy_reference(model, data, pairs, n_samples=20001):
-    """Independent distances: the arm segment from MuJoCo's geom_xpos/xmat, sampled densely in t."""
-    out = np.zeros(len(pairs.names))
+    """Independent distances (P,) twice: the arm segment from MuJoCo's geom_xpos/xmat, sampled densely in
+    t; and refined to rounding (tests/segment_reference.py: samples, then golden section)."""
+    out, exact = np.zeros(len(pairs.names)), np.zeros(len(pairs.names))
     t = np.linspace(0.0, 1.0, n_samples)
     for i, (g, o) in enumerate(zip(pairs.pair_geom, pairs.pair_obstacle, strict=True)):
         gid = int(pairs.geom_id[g])
@@ -165,7 +167,10 @@ def numpy_reference(model, data, pairs, n_samples=20001):
             z = np.clip(local[:, 2], -ob.size[1], ob.size[1])
             sdf = np.linalg.norm(local - np.outer(z, [0, 0, 1]), axis=1) - ob.size[0]
         out[i] = sdf.min() - model.geom_size[gid][0]
-    return out
+        a_l, d_l = (pts[0] - ob.pos) @ ob.rot, (pts[-1] - pts[0]) @ ob.rot
+        size = ob.size[None] if ob.kind != PLANE else np.zeros((1, 3))
+        exact[i] = reference_distance(ob.kind, a_l[None], d_l[None], size)[0] - model.geom_size[gid][0]
+    return out, exact
 
 
 @pytest.mark.parametrize("name", SCENES)
@@ -232,10 +237,11 @@ def test_distances_match_numpy_sampling_including_deep_penetration(name):
     n_deep = 0
     for k, q in enumerate(qs):
         _, _, data = mujoco_distances(model, pairs, q)
-        ref = numpy_reference(model, data, pairs)
+        sampled, exact = numpy_reference(model, data, pairs)
         ours = np.asarray(out.distance_m[k])
-        # sampling step 5e-5 of a segment <= 0.5 m: the reference is at most 3e-5 m above the minimum
-        assert np.all(ours <= ref + 1e-9) and np.all(ours >= ref - 3e-5)
+        # sampling step 5e-5 of a segment <= 0.5 m: the samples are at most 3e-5 m above the minimum
+        assert np.all(ours <= sampled + 1e-9) and np.all(ours >= sampled - 3e-5)
+        np.testing.assert_allclose(ours, exact, atol=1e-9, rtol=0)
         n_deep += (ours <= -radius).sum()
     assert n_deep >= 3
 
@@ -261,8 +267,9 @@ def smooth_central_fd(f, q, h):
 
 def kink(pairs, out, k, radius):
     """(P,) bool: box and support pairs whose deepest axis point is inside, equally deep below two faces
-    (a ridge), or a support's on its bottom plane (a segment through the whole table: the distance is
-    locally constant, minus the thickness minus r)."""
+    (a ridge; two opposite faces: on a box's mid-plane, the distance locally constant), or a support's on
+    its bottom plane (a segment through the whole table: the cut moves with the segment; the distance is
+    locally constant, minus the thickness minus r, where the top is the nearest face there)."""
     normal = np.asarray(out.normal[k])
     axis = np.asarray(out.point_arm[k]) + radius[:, None] * normal  # p*
     local = np.einsum("pji,pj->pi", pairs.obs_rot, axis - pairs.obs_pos)
@@ -271,7 +278,9 @@ def kink(pairs, out, k, radius):
     top2 = np.sort(depth, axis=1)[:, 1:]
     inside = np.all(np.abs(local) < pairs.obs_size, axis=1)
     on_bottom = (pairs.kind == SUPPORT) & (np.abs(local[:, 2] + pairs.obs_size[:, 2]) < 1e-9)
-    on_ridge = inside & (np.abs(top2[:, 1] - top2[:, 0]) < 1e-9)
+    nearest = np.argmax(depth, axis=1)
+    mid = (np.abs(local[np.arange(len(local)), nearest]) < 1e-9) & ((pairs.kind == BOX) | (nearest < 2))
+    on_ridge = inside & ((np.abs(top2[:, 1] - top2[:, 0]) < 1e-9) | mid)
     return np.isin(pairs.kind, (BOX, SUPPORT)) & (on_ridge | on_bottom)
 
 
@@ -311,16 +320,17 @@ def test_vmap_equals_single_and_float32(name):
         np.testing.assert_allclose(np.moveaxis(np.asarray(a), -1, 0), np.asarray(b), atol=1e-12)
     out32 = run(jnp.asarray(qs, jnp.float32))
     assert out32.distance_m.dtype == jnp.float32
-    np.testing.assert_allclose(np.asarray(out32.distance_m), np.asarray(out.distance_m), atol=2e-5)
-    # the Jacobian follows the closest point, which float32 rounding may move along a nearly flat minimum
-    # (a capsule nearly parallel to a face; 24 golden steps resolve t to 1e-5) or switch at a tie: compare
-    # where the points agree to 0.1 mm
+    # closed-form closest points: 2.2e-7 m measured (the golden section's 2e-5 tolerance before)
+    np.testing.assert_allclose(np.asarray(out32.distance_m), np.asarray(out.distance_m), atol=1e-6)
+    # the Jacobian follows the closest point, which float32 rounding may move along a flat minimum (a
+    # capsule parallel to a face) or switch at a tie: compare where the points agree to 0.1 mm (all of
+    # them here, measured; more than 0.9 with the search)
     same = (np.linalg.norm(np.asarray(out32.point_arm) - np.asarray(out.point_arm), axis=-1) < 1e-4) & (
         np.sum(np.asarray(out32.normal) * np.asarray(out.normal), axis=-1) > 1 - 1e-6
     )
-    assert same.mean() > 0.9
-    # float32 against float64: 2.0e-4 measured at the suite's optimisation level 0
-    np.testing.assert_allclose(np.asarray(out32.jacobian)[same], np.asarray(out.jacobian)[same], atol=3e-4)
+    assert same.mean() > 0.99
+    # float32 against float64: 6.6e-7 measured at the suite's optimisation level 0 (2.0e-4 with the search)
+    np.testing.assert_allclose(np.asarray(out32.jacobian)[same], np.asarray(out.jacobian)[same], atol=3e-6)
 
 
 def test_degenerate_inputs_give_no_nan_and_the_hand_computed_values():
