@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from bcijax.commands import Command
 from bcijax.errors import InvalidParameter
+from bcijax.ik import modes
 from bcijax.papers import gillini
 from bcijax.policies.mode_machine import Mode
 from bcijax.robots import load_model
@@ -233,6 +234,27 @@ def test_a_batch_equals_its_trials_one_by_one_and_the_log_follows_the_equations(
         table = pick_place_trial.log_table(log)
         assert len(table) == config.n_filter_steps and {"p_ee_m_2", "q_rad_6", "quat_des_0"} <= set(table)
         _check_mode_times(params, one, log)
+
+
+def test_a_compacted_batch_equals_the_same_trials_in_small_batches(cascade):
+    """A chunk of COMPACT_MIN_BATCH trials (the IK's mode search compacted over the batch,
+    bcijax.ik.native_batch) gives the results of the same trials run BATCH at a time (batch-last, the
+    search in place), which equal their trials run one by one (the test above)."""
+    config, params = cascade
+    params = params._replace(mi=mi_user_params(4, accuracy=0.8))
+    keys = jax.random.split(jax.random.PRNGKey(21), modes.COMPACT_MIN_BATCH)
+    big = pick_place_trial.run_trials(config, params, keys, chunk_size=len(keys))
+    small = pick_place_trial.run_trials(config, params, keys, chunk_size=BATCH)
+    for name, value in big._asdict().items():
+        expected = np.asarray(getattr(small, name))
+        if expected.dtype.kind == "f":  # float32: the batch's rounding may differ
+            np.testing.assert_allclose(np.asarray(value), expected, rtol=1e-5, atol=1e-6, err_msg=name)
+        else:
+            np.testing.assert_array_equal(np.asarray(value), expected, err_msg=name)
+    for name in pick_place_trial.MODE_TIMES:  # the batch went through every control mode
+        assert np.any(np.asarray(getattr(big, name)) > 0), name
+    # and inside the clearance tasks' activation band, where they are candidates of the mode search
+    assert np.min(big.min_table_clearance_m) < float(params.ik.clearance_activation_m)
 
 
 def _check_mode_times(params, result, log):

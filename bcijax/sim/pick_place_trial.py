@@ -565,8 +565,6 @@ def judged_trials(
             "config.log", True, "judged_trials returns summaries only: use trial() for a log"
         )
     n = int(np.shape(keys)[0])
-    if not per_trial:
-        params = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
     check_trial_params(config, params)
     size = min(chunk_size, n)
     pool = None
@@ -579,9 +577,13 @@ def judged_trials(
     try:
         for start in range(0, n, size):
             index = np.arange(start, min(start + size, n))
-            part = jax.tree.map(lambda a, i=index: a[i], params)
+            if per_trial:
+                part = jax.tree.map(lambda a, i=index: a[i], params)
+                batch, shared = (part, keys[index]), ()
+            else:  # shared parameters stay shared (the IK then runs batch-last, see run_trials)
+                batch, shared = (keys[index],), (params,)
             result, joints = map_chunked(
-                _joints_fn(config), part, keys[index], chunk_size=size, progress=progress
+                _joints_fn(config), *batch, shared=shared, chunk_size=size, progress=progress
             )
             results.append(result)
             if pool is None:
