@@ -31,6 +31,7 @@ is not used: the study runs every solver and law (:data:`CONFIGS`).
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -70,7 +71,12 @@ if TYPE_CHECKING:
     from bcijax.documents import Document
 
 CHUNK = 64  # runs per compiled call
-TOLERANCE_M = 1e-3  # penetration beyond this is a violation
+TOLERANCE_M = 1e-3  # penetration beyond this is a violation; so is a distance this far below clearance_m
+#: The judge's distances are exact up to this (m): above the largest drawn clearance_m (GAIN_RANGES).
+EXACT_BELOW_M = 0.03
+#: Bin edges (m) of the margins table: clearance_m (0 on its own) and clearance_activation_m.
+CLEARANCE_BINS_M = (0.0, 1e-9, 0.003, 0.01, 0.02 + 1e-9)
+ACTIVATION_BINS_M = (0.0, 0.003, 0.01, 0.05 + 1e-9)
 TOLERANCE_RAD = 5e-3  # joint-range violation beyond this (rad) or velocity beyond it (rad/s)
 CONFIGS = (("svd", "srmtp"), ("svd", "recursive"), ("cholesky", "srmtp"), ("cholesky", "recursive"))
 
@@ -120,9 +126,11 @@ def runs(
                         }
                     )
                     if pool is None:
-                        judged.append((info, arm_check.judge(check, q, qdot)))
+                        judged.append((info, arm_check.judge(check, q, qdot, exact_below_m=EXACT_BELOW_M)))
                         continue
-                    judged.append((info, pool.submit(arm_check.judge, check, q, qdot)))
+                    judged.append(
+                        (info, pool.submit(arm_check.judge, check, q, qdot, exact_below_m=EXACT_BELOW_M))
+                    )
                     while sum(not f.done() for _, f in judged) > 2 * processes:  # bounded memory
                         time.sleep(0.05)
         for info, m in judged:
@@ -134,6 +142,7 @@ def runs(
                     joint=m.joint_dof + 1,
                     velocity_margin_rad_s=m.velocity_rad_s,
                     penetration_m=m.penetration_m,
+                    clearance_margin_m=m.penetration_m - info.clearance_m.to_numpy(),
                     worst_pair=np.asarray(check.pair_names)[worst],
                     worst_step=m.distance_step[np.arange(len(worst)), worst],
                     distance_evaluations=m.evaluated,
@@ -166,11 +175,37 @@ def summary_table(table: pd.DataFrame) -> pd.DataFrame:
                     "runs_joint_beyond_tol": int((g.joint_margin_rad < -TOLERANCE_RAD).sum()),
                     "runs_velocity_beyond_tol": int((g.velocity_margin_rad_s < -TOLERANCE_RAD).sum()),
                     "runs_penetration_beyond_tol": int((g.penetration_m < -TOLERANCE_M).sum()),
+                    "max_below_clearance_m": max(0.0, -g.clearance_margin_m.min()),
+                    "runs_below_clearance_beyond_tol": int((g.clearance_margin_m < -TOLERANCE_M).sum()),
                     "worst_pair": g.worst_pair.iloc[int(np.argmin(g.penetration_m.to_numpy()))],
                     "joint_task_engaged": g.joint_task_engaged.mean(),
                     "clearance_task_engaged": g.clearance_task_engaged.mean(),
                 }
             )
+    return pd.DataFrame(rows)
+
+
+def margins_table(table: pd.DataFrame) -> pd.DataFrame:
+    """Per (clearance_m, clearance_activation_m) bin (:data:`CLEARANCE_BINS_M`, :data:`ACTIVATION_BINS_M`),
+    over every solver and law: the runs, the worst MuJoCo distance of any arm geom to any obstacle, the
+    worst distance below the run's clearance (``clearance_margin_m``, negative: below it) and the runs
+    more than :data:`TOLERANCE_M` below their clearance."""
+    c_bin = pd.cut(table.clearance_m, CLEARANCE_BINS_M, right=False)
+    a_bin = pd.cut(table.clearance_activation_m, ACTIVATION_BINS_M, right=False)
+    rows = []
+    for (c, a), g in table.groupby([c_bin, a_bin], observed=True, sort=True):
+        rows.append(
+            {
+                "clearance_from_m": c.left,
+                "clearance_to_m": 0.0 if c.left == 0 else c.right,
+                "activation_from_m": a.left,
+                "activation_to_m": a.right,
+                "runs": len(g),
+                "worst_distance_m": g.penetration_m.min(),
+                "worst_clearance_margin_m": g.clearance_margin_m.min(),
+                "runs_below_clearance_beyond_tol": int((g.clearance_margin_m < -TOLERANCE_M).sum()),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -187,29 +222,51 @@ def run(trials: int, seed: int, out: Path, params: Document) -> str:
     save_table(table, out, "ik_safety_runs")
     summary = summary_table(table)
     save_table(summary, out, "ik_safety_summary")
-    _plot(table, out)
+    margins = margins_table(table)
+    save_table(margins, out, "ik_safety_margins")
+    _plot(table, margins, out)
     total = summary[summary.kind == "all"]
     parts = [
         f"{r.solver}/{r.law}: penetration {r.max_penetration_m * 1e3:.1f} mm "
-        f"({r.runs_penetration_beyond_tol} runs > 1 mm), joint {r.max_joint_violation_rad * 1e3:.1f} mrad "
+        f"({r.runs_penetration_beyond_tol} runs > 1 mm, {r.runs_below_clearance_beyond_tol} > 1 mm below "
+        f"clearance), joint {r.max_joint_violation_rad * 1e3:.1f} mrad "
         f"({r.runs_joint_beyond_tol} > 5 mrad), velocity {r.max_velocity_violation_rad_s * 1e3:.1f} mrad/s"
         for r in total.itertuples()
     ]
     return f"{trials} scenarios x {len(CONFIGS)} solver/law = {len(table)} runs; " + "; ".join(parts)
 
 
-def _plot(table: pd.DataFrame, out: Path) -> None:
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+def _plot(table: pd.DataFrame, margins: pd.DataFrame, out: Path) -> None:
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.4))
     columns = (
         ("penetration_m", 1e3, "worst signed distance, arm to obstacles [mm]", TOLERANCE_M),
         ("joint_margin_rad", 1e3, "worst joint-range margin [mrad]", TOLERANCE_RAD),
         ("velocity_margin_rad_s", 1e3, "worst velocity margin [mrad/s]", TOLERANCE_RAD),
     )
-    for ax, (column, scale, label, tol) in zip(axes, columns, strict=True):
+    for ax, (column, scale, label, tol) in zip(axes[:3], columns, strict=True):
         for (solver, law), group in table.groupby(["solver", "law"], sort=False):
             ax.hist(group[column] * scale, bins=60, histtype="step", label=f"{solver}/{law}")
         ax.axvline(-tol * scale, color="tab:red", ls="--", lw=1)
         ax.set(xlabel=label, ylabel="runs", yscale="log")
     axes[0].legend(fontsize=7)
+    ax = axes[3]  # worst distance below the clearance per (clearance, activation) bin
+    c_labels = ["0"] + [
+        f"{lo * 1e3:.0f}-{hi * 1e3:.0f}" for lo, hi in itertools.pairwise(CLEARANCE_BINS_M[1:])
+    ]
+    a_labels = [f"{lo * 1e3:g}-{hi * 1e3:.0f}" for lo, hi in itertools.pairwise(ACTIVATION_BINS_M)]
+    grid = np.full((len(c_labels), len(a_labels)), np.nan)
+    for r in margins.itertuples():
+        i = int(np.searchsorted(CLEARANCE_BINS_M, r.clearance_from_m, side="right")) - 1
+        j = int(np.searchsorted(ACTIVATION_BINS_M, r.activation_from_m, side="right")) - 1
+        grid[i, j] = r.worst_clearance_margin_m * 1e3
+        ax.text(j, i, f"{grid[i, j]:.1f}\n({r.runs})", ha="center", va="center", fontsize=7)
+    image = ax.imshow(grid, cmap="RdYlGn", vmin=-2.0, vmax=2.0, aspect="auto")
+    ax.set(
+        xticks=range(len(a_labels)), xticklabels=a_labels, yticks=range(len(c_labels)), yticklabels=c_labels
+    )
+    ax.set(
+        xlabel="clearance activation [mm]", ylabel="clearance [mm]", title="worst distance - clearance [mm]"
+    )
+    fig.colorbar(image, ax=ax)
     fig.tight_layout()
     save_figure(fig, out, "ik_safety")

@@ -1,4 +1,5 @@
-"""``ik-safety``'s scenarios: hard targets on the Jaco2 table scene, starts inside every set, random gains.
+"""``ik-safety``'s scenarios: hard targets on the Jaco2 table scene, starts inside every set, random gains,
+clearances and activation distances.
 
 The target kinds, the start rules and the gain ranges are described in :mod:`bcijax.studies.ik_safety`.
 """
@@ -25,8 +26,12 @@ GAIN_RANGES = {
     "damping_max": (0.0, 0.2, "linear"),
     "damping_eps": (0.005, 0.1, "log"),
     "joint_activation_rad": (0.02, 0.2, "linear"),
+    # the clearance kept from every obstacle and its activation distance (issue 27: every valid value,
+    # 0 and sub-centimetre included; log-uniform, so 59% of the activations are below 1 cm)
+    "clearance_m": (0.001, 0.02, "log"),
+    "clearance_activation_m": (0.001, 0.05, "log"),
 }
-ZERO_SHARE = {"k_ori": 0.1, "damping_max": 0.2}
+ZERO_SHARE = {"k_ori": 0.1, "damping_max": 0.2, "clearance_m": 0.25}
 JUMP_BOX_M = ((-1.0, -0.8, -0.4), (0.7, 0.8, 1.0))  # where the jumping targets fall (world frame)
 SHOULDER_M = (0.0, 0.0, 0.2755)
 

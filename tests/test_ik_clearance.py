@@ -399,7 +399,7 @@ def test_plain_data_obstacles_and_param_spheres_as_set_tasks_match_mujoco():
     """ik_model's obstacles= (plain data: a box with a quaternion, a sphere, a plane) and IKParams'
     spheres (against every arm geom) give the set tasks' distances of MuJoCo C: the same obstacles added
     to the MJCF with MjSpec, mj_geomDistance minus the margin (spheres: their radius holds it)."""
-    from bcijax.ik import srmtp
+    from bcijax.ik import reference_tasks, srmtp
     from bcijax.robots import model_path
 
     quat = np.array([np.cos(0.3), 0.0, np.sin(0.3), 0.0])  # (w, x, y, z): 0.6 rad about y
@@ -430,10 +430,17 @@ def test_plain_data_obstacles_and_param_spheres_as_set_tasks_match_mujoco():
         sigma = np.asarray(tasks(jnp.asarray(q)))
         data.qpos[:] = q
         mujoco.mj_kinematics(mj, data)
+        far = None
         for row, name in enumerate(layout.names):
             if "|" not in name:
                 continue  # a joint limit
             geom, obstacle = name.split("|")
+            if geom.endswith("@far"):  # a capsule's far end: the MuJoCo oracle's end spheres
+                if far is None:
+                    far = reference_tasks.set_tasks(load_model("jaco2"), model, params, q)[0]
+                if far[row] >= 0:
+                    assert sigma[row] == pytest.approx(far[row], abs=1e-9), (name, q)
+                continue
             other = "param_sphere" if obstacle == "sphere0" else obstacle
             d = mujoco.mj_geomDistance(mj, data, ids[geom], ids[other], 10.0, None)
             if d <= -mj.geom_size[ids[geom]][0]:

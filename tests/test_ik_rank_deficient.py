@@ -88,7 +88,8 @@ def _steps(dtype, damping_max, levels):
 )
 def test_active_hand_table_task_is_kept_at_zero_damping(dtype, damping_max, levels, tol_rate, tol_qdot):
     m, params, steps = _steps(dtype, damping_max, levels)
-    row = srmtp.task_layout(m).index("hand|table")
+    layout = srmtp.task_layout(m)
+    rows = [layout.index("hand|table"), layout.index("hand@far|table")]  # the pair, or its far end
     rotation = jax.jit(lambda q: srmtp.kinematics.site_pose(m.kin, q, m.tool_site)[1])
     set_tasks = jax.jit(lambda q: srmtp.set_tasks(m, params, q))
     for q, p_t in CASES:
@@ -97,11 +98,13 @@ def test_active_hand_table_task_is_kept_at_zero_damping(dtype, damping_max, leve
         args = (jnp.asarray(q, dtype), jnp.asarray(p_t, dtype), jnp.asarray(R, dtype))
         svd, fast = steps["svd"](*args), steps["cholesky"](*args)
         tasks = set_tasks(args[0])
-        assert bool(svd.active[row]) and bool(fast.active[row])  # the hand's table task
-        assert 0.0 < float(tasks.sigma[row])  # inside its set: it must not move
-        g = np.asarray(tasks.G[row], np.float64)
-        assert abs(g @ np.asarray(svd.qdot, np.float64)) < tol_rate
-        assert abs(g @ np.asarray(fast.qdot, np.float64)) < tol_rate
+        held = [r for r in rows if bool(svd.active[r]) and bool(fast.active[r])]
+        assert held  # the hand's table task (or its far end, where it duplicates the pair: a witness end)
+        for row in held:
+            assert 0.0 < float(tasks.sigma[row])  # inside its set: it must not move
+            g = np.asarray(tasks.G[row], np.float64)
+            assert abs(g @ np.asarray(svd.qdot, np.float64)) < tol_rate
+            assert abs(g @ np.asarray(fast.qdot, np.float64)) < tol_rate
         np.testing.assert_allclose(fast.qdot, svd.qdot, atol=tol_qdot)
         if dtype == jnp.float64:  # and against the independent NumPy + MuJoCo C step
             qdot_ref, active_ref = reference.step(JACO, m, params, q, p_t, R)

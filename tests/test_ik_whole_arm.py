@@ -166,7 +166,9 @@ def test_a_user_box_obstacle_is_avoided(solver):
     mj = load_model("jaco2")  # no table: the crate is the only obstacle
     params = srmtp.ik_params(k_pos=4.0)
     guarded = srmtp.ik_model(mj, "grasp", levels=("position",), obstacles={"boxes": [CRATE]}, solver=solver)
-    assert srmtp.task_layout(guarded).names[6:] == tuple(f"{g}|crate" for g in guarded.pairs.geom_names)
+    names = srmtp.task_layout(guarded).names[6:]
+    geoms = guarded.pairs.geom_names
+    assert names == tuple(f"{g}|crate" for g in geoms) + tuple(f"{g}@far|crate" for g in geoms)
     free = srmtp.ik_model(mj, "grasp", levels=("position",), solver=solver)
     # from the start pose (tool at (-0.55, 0.1, 0.3)) sideways through the wall to y = -0.4
     q0 = jnp.asarray(pick_place_setup.START_Q_RAD, jnp.float32)
@@ -194,9 +196,14 @@ def test_pairs_layout_exclusions_and_jit_cache():
     )
     assert layout.names[layout.rows("spheres")] == tuple(f"{g}|sphere{k}" for k in range(2) for g in geoms)
     assert layout.rows("box") == slice(layout.n_set, layout.n_set)
-    assert list(layout.obstacle_rows("table")) == [layout.index(f"{g}|table") for g in geoms]
+    assert layout.names[layout.rows("far_ends")] == tuple(f"{g}@far|table" for g in geoms)  # a face
+    table = [layout.index(f"{g}|table") for g in geoms] + [layout.index(f"{g}@far|table") for g in geoms]
+    assert list(layout.obstacle_rows("table")) == table
     held = srmtp.ik_model(JACO, "grasp", exclude=("bottle", ("hand", "table")))
-    assert srmtp.task_layout(held).names[6:] == tuple(f"{g}|table" for g in geoms[:-1])
+    kept = geoms[:-1]
+    assert srmtp.task_layout(held).names[6:] == tuple(f"{g}|table" for g in kept) + tuple(
+        f"{g}@far|table" for g in kept
+    )
     assert srmtp.task_layout(srmtp.ik_model(JACO, "grasp", clearance=False)).n_set == 6
     assert srmtp.task_layout(srmtp.ik_model(load_model("jaco2"), "grasp")).n_set == 6
     # equal content, equal model: one jit cache entry for both

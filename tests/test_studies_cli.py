@@ -26,7 +26,13 @@ EXPECTED = {
         "filter_stats_summary.csv",
         "filter_stats_per_trial.csv",
     ],
-    "ik-safety": ["ik_safety.png", "ik_safety.pdf", "ik_safety_runs.csv", "ik_safety_summary.csv"],
+    "ik-safety": [
+        "ik_safety.png",
+        "ik_safety.pdf",
+        "ik_safety_runs.csv",
+        "ik_safety_summary.csv",
+        "ik_safety_margins.csv",
+    ],
 }
 
 
@@ -169,6 +175,13 @@ def test_ik_safety_scenarios_are_hard_and_judged(tmp_path):
         assert row.runs == 16
         assert row.max_penetration_m == max(0.0, -group.penetration_m.min())
         assert row.runs_penetration_beyond_tol == (group.penetration_m < -ik_safety.TOLERANCE_M).sum()
+    # clearances and activations drawn per run (0 and sub-centimetre included), judged per bin
+    assert (table.clearance_m == 0).any() and (table.clearance_activation_m < 0.01).any()
+    np.testing.assert_allclose(table.clearance_margin_m, table.penetration_m - table.clearance_m)
+    assert table.clearance_margin_m.min() > -ik_safety.TOLERANCE_M  # at or above its clearance
+    margins = pd.read_csv(tmp_path / "ik_safety_margins.csv")
+    assert margins.runs.sum() == len(table)
+    assert margins.worst_distance_m.min() == table.penetration_m.min()
 
 
 def test_table1_reports_ours_next_to_the_seed(tmp_path):

@@ -58,7 +58,7 @@ from bcijax.errors import InvalidParameter
 from bcijax.ik.clearance_pairs import PAIR_ORDER, ClearancePairs, add_obstacles, build_pairs
 from bcijax.ik.kinematics import Kinematics, forward
 from bcijax.ik.obstacles import BOX, CAPSULE, KIND_NAMES, PLANE, SUPPORT, SUPPORT_GAP_M, Obstacle
-from bcijax.ik.segment_distance import segment_closest
+from bcijax.ik.segment_distance import point_distance, segment_closest
 
 __all__ = [
     "BOX",
@@ -75,6 +75,8 @@ __all__ = [
     "build_pairs",
     "clearance",
     "distance_jacobian",
+    "clearance_with_far_ends",
+    "far_end_pairs",
     "segment_ends",
 ]
 
@@ -89,13 +91,55 @@ class Clearance(NamedTuple):
     jacobian: jax.Array  # (P, nv, ...) m/rad, d distance_m / d q
 
 
-def clearance(kin: Kinematics, pairs: ClearancePairs, q: jax.Array) -> Clearance:
+def clearance(kin: Kinematics, pairs: ClearancePairs, q: jax.Array, frames=None) -> Clearance:
     """Surface distance, closest points, normal and Jacobian of every pair at joint angles ``q``.
 
     ``q`` is (nv, ...): one configuration (nv,) or a batch with its axes last (nv, B), as in
     :mod:`bcijax.ik.kinematics` (``jax.vmap`` over a leading axis works too); the outputs then carry
     the same trailing batch axes: distance (P, ...), points and normal (P, 3, ...), Jacobian (P, nv, ...).
+    ``frames``: :func:`bcijax.ik.kinematics.forward` at ``q``, when the caller has computed it.
     """
+    return _clearance(kin, pairs, q, frames, far_ends=False)[0]
+
+
+def clearance_with_far_ends(kin: Kinematics, pairs: ClearancePairs, q: jax.Array, frames=None):
+    """``(pairs' Clearance, far ends' Clearance)``: :func:`clearance`, and in the same pass, for every
+    pair of :func:`far_end_pairs`, the same for the *far end* of its capsule: of the segment's two
+    ends, the one farther from the obstacle (the obstacle's signed distance there minus the radius;
+    the normal and the Jacobian at that end; a tie goes to end ``A``). Rows in :func:`far_end_pairs`
+    order.
+
+    Why: a pair's distance is a minimum over the segment and its row is that of the witness point
+    only. Against a face, a capsule lying nearly flat has its two ends nearly equally close: freezing
+    the pair fixes the witness end's rate while the other end can go down, pass below it within one
+    step and become the witness, frozen in turn while the first end goes down: a ratchet into the
+    obstacle that the pair's one-step look-ahead never sees. Where the witness is an end, the pair
+    and its far end are the two ends, and both are set-based tasks. A far end's distance is never
+    below its pair's (it is a point of the segment), so its row excludes no state of the pair's set.
+    """
+    return _clearance(kin, pairs, q, frames, far_ends=True)
+
+
+#: The obstacle kinds whose pairs get a far-end row: those with faces, along which a capsule can lie
+#: flat (against a capsule or a sphere the distance along a segment has a unique minimum, but for
+#: exactly parallel axes).
+END_KINDS = (PLANE, BOX, SUPPORT)
+
+
+def far_end_pairs(pairs: ClearancePairs) -> np.ndarray:
+    """(E,) int, increasing: the pairs with a far-end row (:func:`clearance_with_far_ends`): those of an
+    arm geom of nonzero length against an obstacle with faces (:data:`END_KINDS`)."""
+    long = np.any(pairs.geom_a != pairs.geom_b, axis=1)[pairs.pair_geom]  # (P,)
+    return np.flatnonzero(long & np.isin(pairs.kind, END_KINDS))
+
+
+def _empty(kin: Kinematics, batch, dtype) -> Clearance:
+    z = jnp.zeros((0, *batch), dtype)
+    three = jnp.zeros((0, 3, *batch), dtype)
+    return Clearance(z, three, three, three, jnp.zeros((0, kin.nv, *batch), dtype))
+
+
+def _clearance(kin: Kinematics, pairs: ClearancePairs, q: jax.Array, frames, far_ends: bool):
     q = jnp.asarray(q)
     if q.ndim == 0 or q.shape[0] != kin.nv:
         raise InvalidParameter("q", q.shape, f"must have shape ({kin.nv}, ...): one angle per hinge first")
@@ -103,17 +147,20 @@ def clearance(kin: Kinematics, pairs: ClearancePairs, q: jax.Array) -> Clearance
         q = q.astype(jnp.result_type(float))
     dtype, batch = q.dtype, q.shape[1:]
     nb = len(batch)
-    frames = forward(kin, q)  # x (nbody, 3, ...), R (nbody, 3, 3, ...), anchor, axis
+    if frames is None:
+        frames = forward(kin, q)  # x (nbody, 3, ...), R (nbody, 3, 3, ...), anchor, axis
 
     def c(a, lead):  # a constant (lead axes) broadcastable against the batch axes
         a = jnp.asarray(a, dtype)
         return a.reshape(a.shape[:lead] + (1,) * nb + a.shape[lead:])
 
-    ends = segment_ends(pairs, frames)
-    A, B = ends[0][pairs.pair_geom], ends[1][pairs.pair_geom]  # (P, 3, ...)
+    seg = segment_ends(pairs, frames)
+    A, B = seg[0][pairs.pair_geom], seg[1][pairs.pair_geom]  # (P, 3, ...)
     r = c(pairs.geom_radius[pairs.pair_geom], 1)  # (P, 1...)
+    far = far_end_pairs(pairs) if far_ends else np.zeros(0, int)
 
-    out_s, out_n, out_p = [], [], []
+    out_s, out_n, out_p = [], [], []  # the pairs' closest points
+    end_s, end_n, end_p = [], [], []  # the far ends'
     for kind in PAIR_ORDER:
         idx = np.flatnonzero(pairs.kind == kind)
         if idx.size == 0:
@@ -125,23 +172,33 @@ def clearance(kin: Kinematics, pairs: ClearancePairs, q: jax.Array) -> Clearance
         ab_l = tuple(sum(c(rot[:, j, i], 1) * ab[j] for j in range(3)) for i in range(3))
         sz = tuple(c(pairs.obs_size[idx, i], 1) for i in range(3))
 
+        def world(n_l, rot):
+            return jnp.stack([sum(c(rot[:, i, j], 1) * n_l[j] for j in range(3)) for i in range(3)], axis=1)
+
         t, s, n_l = segment_closest(kind, a_l, ab_l, sz)
-        n_w = [sum(c(rot[:, i, j], 1) * n_l[j] for j in range(3)) for i in range(3)]
         out_s.append(s)
-        out_n.append(jnp.stack(n_w, axis=1))
+        out_n.append(world(n_l, rot))
         out_p.append(A[idx] + t[:, None] * (B[idx] - A[idx]))
+        sel = np.flatnonzero(np.isin(idx, far))
+        if sel.size:  # this kind's far ends
+            pick = (lambda x: x) if sel.size == idx.size else (lambda x, sel=sel: x[sel])  # noqa: E731
+            sz_e = tuple(map(pick, sz))
+            s_a, n_a = point_distance(kind, tuple(map(pick, a_l)), sz_e)
+            s_b, n_b = point_distance(kind, tuple(pick(x + y) for x, y in zip(a_l, ab_l, strict=True)), sz_e)
+            at_b = s_b > s_a
+            end_s.append(jnp.where(at_b, s_b, s_a))
+            end_n.append(world(tuple(jnp.where(at_b, y, x) for x, y in zip(n_a, n_b, strict=True)), rot[sel]))
+            end_p.append(jnp.where(at_b[:, None], B[idx[sel]], A[idx[sel]]))
     if not out_s:
-        z = jnp.zeros((0, *batch), dtype)
-        three, jac0 = jnp.zeros((0, 3, *batch), dtype), jnp.zeros((0, kin.nv, *batch), dtype)
-        return Clearance(z, three, three, three, jac0)
+        return _empty(kin, batch, dtype), _empty(kin, batch, dtype)
     s, n, p = jnp.concatenate(out_s), jnp.concatenate(out_n), jnp.concatenate(out_p)
-    return Clearance(
-        distance_m=s - r,
-        point_arm=p - r[:, None] * n,
-        point_obstacle=p - s[:, None] * n,
-        normal=n,
-        jacobian=distance_jacobian(pairs, frames, pairs.pair_geom, p, n),
-    )
+    geoms = pairs.pair_geom
+    pair_out = Clearance(s - r, p - r[:, None] * n, p - s[:, None] * n, n, distance_jacobian(pairs, frames, geoms, p, n))
+    if not far.size:
+        return pair_out, _empty(kin, batch, dtype)
+    s_e, n_e, p_e, r_e = jnp.concatenate(end_s), jnp.concatenate(end_n), jnp.concatenate(end_p), r[far]
+    jac_e = distance_jacobian(pairs, frames, geoms[far], p_e, n_e)
+    return pair_out, Clearance(s_e - r_e, p_e - r_e[:, None] * n_e, p_e - s_e[:, None] * n_e, n_e, jac_e)
 
 
 def segment_ends(pairs: ClearancePairs, frames) -> tuple[jax.Array, jax.Array]:

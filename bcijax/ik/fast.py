@@ -16,8 +16,9 @@ algebra differs:
   joints); a row whose pivot is at most ``rank_tol^2 + PIVOT_SLACK * eps * |g|^2`` lies in the span of
   the rows above it and is skipped (the SVD reference solves the block in the least-squares sense
   there). Damping is per row, ``lambda^2 = damping_max^2 (1 - p / eps^2)`` for ``p < eps^2``: for one
-  active row ``p`` is its squared singular value, as in the reference. A row that no arm of the batch
-  has active is skipped (a ``cond``), so the set level costs what its active rows cost.
+  active row ``p`` is its squared singular value, as in the reference. The rows are visited by a
+  loop over the indices of those that some arm of the batch has active, in row order (usually none
+  or a few), so the set level costs what its active rows cost, not a branch per row.
 - **Every level's pseudo-inverse is a Gram solve.** ``M^# = M^T (M M^T + lambda^2 I)^{-1}``, with an
   unrolled Cholesky factorisation of the (at most 6x6) Gram matrix; the projector below a level is
   ``N <- N - M^T (M M^T)^{-1} M`` with ``M = J_k N`` (exact up to a floor, see below).
@@ -54,7 +55,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bcijax.ik.priority import IKModel, IKOutput, IKParams, SetTasks, finish, opening, task_layout
+from bcijax.ik.priority import (
+    IKModel,
+    IKOutput,
+    IKParams,
+    SetTasks,
+    drive_gain,
+    finish,
+    opening,
+    task_layout,
+)
 
 INVERSE_ITERATIONS = 3
 
@@ -190,7 +200,7 @@ def _set_level(model: IKModel, params: IKParams, active, tasks: SetTasks):
     layout = task_layout(model, params.sphere_radii_m.shape[-1])
     lo_rows, hi_rows, rest = layout.joint_lower, layout.joint_upper, layout.cartesian
     batch = tasks.sigma.shape[1:]
-    drive = jnp.where(active, params.k_pos * jnp.maximum(-tasks.sigma, 0.0), 0.0)
+    drive = jnp.where(active, drive_gain(params) * jnp.maximum(-tasks.sigma, 0.0), 0.0)
     a_lo, a_hi = active[lo_rows], active[hi_rows]
     frozen = jnp.zeros((nv, *batch), bool).at[idx].set(a_lo | a_hi)
     qdot = (
@@ -200,14 +210,20 @@ def _set_level(model: IKModel, params: IKParams, active, tasks: SetTasks):
     )
     free = 1.0 - frozen.astype(qdot.dtype)
     N = _eye(nv, tasks.G) * free[None]  # diag(free)
-    for r in range(rest.start, layout.n_set):  # the Cartesian set-based rows, one at a time
-        qdot, N = jax.lax.cond(
-            jnp.any(active[r]),
-            lambda qN, r=r: _cartesian_row(params, active[r], tasks.G[r], drive[r], *qN),
-            lambda qN: qN,
-            (qdot, N),
-        )
-    return qdot, N
+    n_cart = layout.n_set - rest.start
+    if n_cart == 0:
+        return qdot, N
+    # the Cartesian set-based rows, one at a time in row order, only those some arm has active: a loop
+    # over their indices (usually none or a few), not a branch per row
+    used = jnp.any(active[rest.start :].reshape(n_cart, -1), axis=1)
+    rows = rest.start + jnp.nonzero(used, size=n_cart, fill_value=0)[0]
+
+    def row(k, qN):
+        r = rows[k]
+        pick = lambda a: jax.lax.dynamic_index_in_dim(a, r, axis=0, keepdims=False)  # noqa: E731
+        return _cartesian_row(params, pick(active), pick(tasks.G), pick(drive), *qN)
+
+    return jax.lax.fori_loop(0, jnp.sum(used), row, (qdot, N))
 
 
 #: A Cartesian set-based row counts as dependent on the rows above it when its pivot ``g^T N g`` is at

@@ -43,8 +43,15 @@ def step(
     frame=None,
     previous: IKOutput | None = None,
 ) -> IKOutput:
-    """:func:`bcijax.ik.fast.step`, batch-last under ``jax.vmap`` (see the module docstring)."""
-    return _batched_step(model)(params, q, p_target, R_target, frame, previous)
+    """:func:`bcijax.ik.fast.step`, batch-last under ``jax.vmap`` (see the module docstring).
+
+    Called on concrete values (no transformation), this is the fast path itself, so that a bad
+    concrete target is a named error (:func:`bcijax.ik.priority.opening`): the batching rule's
+    wrapper would trace the values first."""
+    args = (params, q, p_target, R_target, frame, previous)
+    if not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args)):
+        return fast.step(model, *args)
+    return _batched_step(model)(*args)
 
 
 @functools.lru_cache(maxsize=64)

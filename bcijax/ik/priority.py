@@ -104,6 +104,18 @@ def _is_concrete(*xs) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in xs)
 
 
+def drive_gain(params: IKParams) -> jax.Array:
+    """The rate gain of an active set-based task that is outside its set (``sigma < 0``): it is driven
+    back at ``drive_gain * (-sigma)``, with ``drive_gain = max(k_pos, 1 / dt_s)``: at least back to its
+    boundary within one step, the one-step look-ahead that a free task must pass. With ``k_pos`` alone
+    (``k_pos dt_s`` is 0.04 at the defaults) the second-order motion of a frozen task over a step at
+    joint-speed limits settles at a depth of about ``drift / (k_pos dt_s)``, growing as the gain
+    falls: in the held-out run of ``tests/test_ik_boundary.py`` (clearance 0, activation 2 mm, 1,000
+    steps, both solvers) the worst MuJoCo distance at ``k_pos = 0.1`` was -0.47 mm with ``k_pos``
+    alone and -0.02 mm with this gain (docs/ik.md, "No contact at the set boundary")."""
+    return jnp.maximum(params.k_pos, 1.0 / params.dt_s)
+
+
 class Opening(NamedTuple):
     """What a step needs before its mode selection (:func:`opening`); trailing batch axes allowed."""
 

@@ -186,7 +186,7 @@ def step(
     def solve(active):
         """The parts (n_levels + 1, nv): the set-based level's velocity, then what each level adds."""
         A = G * active[:, None]
-        xdot_A = np.where(active, p["k_pos"] * np.maximum(-sigma, 0.0), 0.0)
+        xdot_A = np.where(active, max(p["k_pos"], 1.0 / p["dt_s"]) * np.maximum(-sigma, 0.0), 0.0)
         qdot = damped_pinv(A, p["damping_max"], p["damping_eps"], p["rank_tol"]) @ xdot_A
         parts = [qdot]
         stacked = A

@@ -10,6 +10,8 @@
   (a scene geom at the pose MuJoCo's ``mj_kinematics`` gives it, a cylinder as the capsule of the same
   radius and half-length; a user obstacle as given), and every arm geom as a geom of the same type and
   size on a mocap body placed at the arm geom's ``geom_xpos`` / ``geom_xmat`` for ``q``;
+- the capsules' far ends ("geom@far|obstacle"): the larger of the same distances for a sphere of the
+  capsule's radius at each end of its axis (local ``z = -half`` and ``+half``), on the same mocap body;
 - spheres ("geom|sphere{k}"): ``|p* - c| - radius - r``, the closest point ``p*`` of the arm geom's
   segment (from MuJoCo's geom frame) to the centre ``c`` in closed form;
 - box faces: the tool site's position (``site_xpos``) against ``box_min_m`` / ``box_max_m``, gradient
@@ -85,36 +87,52 @@ def _probe(mj: mujoco.MjModel, model: IKModel):
             type=mujoco.mjtGeom(_CYLINDER_AS_CAPSULE.get(gtype, gtype)),
             size=np.array(mj.geom_size[g]),
         )
+        if gtype != int(mujoco.mjtGeom.mjGEOM_SPHERE) and mj.geom_size[g][1] > 0:  # the capsule's ends
+            for end, z in (("a", -1.0), ("b", 1.0)):
+                body.add_geom(
+                    name=f"arm:{name}@{end}",
+                    type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                    size=np.array([mj.geom_size[g][0], 0.0, 0.0]),
+                    pos=np.array([0.0, 0.0, z * mj.geom_size[g][1]]),
+                )
         arm.append(g)
     probe = spec.compile()
     obstacle_ids = {
         n: mujoco.mj_name2id(probe, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle:{n}") for n in obstacle_probe
     }
-    arm_ids = [mujoco.mj_name2id(probe, mujoco.mjtObj.mjOBJ_GEOM, f"arm:{n}") for n in pairs.geom_names]
-    mocap = [int(probe.body_mocapid[probe.geom_bodyid[i]]) for i in arm_ids]
+    arm_ids = {
+        n: mujoco.mj_name2id(probe, mujoco.mjtObj.mjOBJ_GEOM, f"arm:{n}")
+        for g in pairs.geom_names
+        for n in (g, f"{g}@a", f"{g}@b")
+    }
+    mocap = [int(probe.body_mocapid[probe.geom_bodyid[arm_ids[n]]]) for n in pairs.geom_names]
     return probe, arm, arm_ids, mocap, obstacle_ids
 
 
 def _distances(mj, model, params, q):
-    """(clearance pair distances minus the margin (P,), sphere distances (K * G,)) at ``q``."""
+    """(clearance pair distances minus the margin, then the capsules' far ends' (P + E,), sphere
+    distances (K * G,)) at ``q``."""
     pairs = model.pairs
     data = mujoco.MjData(mj)
     data.qpos[: len(q)] = q
     mujoco.mj_kinematics(mj, data)
     clearance_m = float(np.asarray(params.clearance_m))
-    out_pairs = np.zeros(len(pairs.names))
-    if len(pairs.names):
+    layout = task_layout(model)
+    names = layout.names[layout.rows("clearance").start : layout.rows("far_ends").stop]
+    out_pairs = np.zeros(len(names))
+    if len(names):
         probe, arm, arm_ids, mocap, obstacle_ids = _probe(mj, model)
         pdata = mujoco.MjData(probe)
         for g, m in zip(arm, mocap, strict=True):
             pdata.mocap_pos[m] = data.geom_xpos[g]
             pdata.mocap_quat[m] = _quat(data.geom_xmat[g].reshape(3, 3))
         mujoco.mj_kinematics(probe, pdata)
-        geom_index = {n: i for i, n in enumerate(pairs.geom_names)}
-        for i, name in enumerate(pairs.names):
+        for i, name in enumerate(names):
             geom, obstacle = name.split("|", 1)
-            d = mujoco.mj_geomDistance(
-                probe, pdata, arm_ids[geom_index[geom]], obstacle_ids[obstacle], 10.0, None
+            probes = [f"{geom[:-4]}@a", f"{geom[:-4]}@b"] if geom.endswith("@far") else [geom]
+            d = max(
+                mujoco.mj_geomDistance(probe, pdata, arm_ids[g], obstacle_ids[obstacle], 10.0, None)
+                for g in probes
             )
             out_pairs[i] = d - clearance_m
     centers = np.asarray(params.sphere_centers_m, np.float64).reshape(-1, 3)

@@ -84,6 +84,7 @@ from bcijax.ik.priority import (  # noqa: F401  (re-exported: the public names o
     TaskLayout,
     check_levels,
     check_target,
+    drive_gain,
     finish,
     ik_model,
     ik_params,
@@ -146,7 +147,7 @@ def _solve(model: IKModel, params: IKParams, active, tasks, levels, level_pinvs)
     if all_free:
         active = jnp.zeros(tasks.sigma.shape, bool)
     A = tasks.G * active[:, None].astype(tasks.G.dtype)
-    xdot_A = jnp.where(active, p.k_pos * jnp.maximum(-tasks.sigma, 0.0), 0.0)
+    xdot_A = jnp.where(active, drive_gain(p) * jnp.maximum(-tasks.sigma, 0.0), 0.0)
     joints = task_layout(model, p.sphere_radii_m.shape[-1]).joints
 
     def joint_rows_only(A):

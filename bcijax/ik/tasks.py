@@ -21,10 +21,12 @@ class TaskLayout:
     """Where each kind of set-based task sits in the set-task vector (static, from the :class:`IKModel`).
 
     Rows, in order: ``joint_lower`` (the lower limit of each ``model.limited[j]``), ``joint_upper``,
-    ``clearance`` (one row per clearance pair, ``model.pairs.names``, "geom|obstacle"), ``spheres``
+    ``clearance`` (one row per clearance pair, ``model.pairs.names``, "geom|obstacle"),
+    ``far_ends`` (for each pair of a capsule of nonzero length and an obstacle with faces, the end of
+    its segment farther from the obstacle, "geom@far|obstacle", :func:`far_end_names`), ``spheres``
     (for each sphere k, one row per arm geom, "geom|sphere{k}"), ``box`` (the tool's six faces, with
-    ``workspace_box``). ``groups`` maps every kind to its rows (always all five, possibly empty);
-    ``names`` labels every row.
+    ``workspace_box``).
+    ``groups`` maps every kind to its rows (always all six, possibly empty); ``names`` labels every row.
     """
 
     n_set: int
@@ -49,7 +51,8 @@ class TaskLayout:
 
     @property
     def distances(self) -> slice:
-        """The surface-distance rows: clearance pairs then spheres (sigma in m above the margin)."""
+        """The surface-distance rows: clearance pairs, their segment ends, then spheres (sigma in m
+        above the margin)."""
         return slice(self.rows("clearance").start, self.rows("spheres").stop)
 
     def rows(self, kind: str) -> slice:
@@ -64,8 +67,20 @@ class TaskLayout:
         return self.names.index(name)
 
     def obstacle_rows(self, obstacle: str) -> np.ndarray:
-        """(k,) int: the rows of every distance task against ``obstacle`` (a scene, user or sphere name)."""
+        """(k,) int: the rows of every distance task against ``obstacle`` (a scene, user or sphere name),
+        the segment ends' rows included."""
         return np.array([i for i, n in enumerate(self.names) if n.split("|")[-1] == obstacle], int)
+
+
+def far_end_names(pairs: arm_clearance.ClearancePairs) -> tuple[str, ...]:
+    """The names of the far-end rows ("geom@far|obstacle"), one for each pair of
+    :func:`bcijax.ik.clearance.far_end_pairs`: the end of the capsule farther from the obstacle, a
+    set-based task of its own beside its pair (why: :func:`bcijax.ik.clearance.clearance_with_far_ends`)."""
+    names = []
+    for k in arm_clearance.far_end_pairs(pairs):
+        geom, obstacle = pairs.names[k].split("|", 1)
+        names.append(f"{geom}@far|{obstacle}")
+    return tuple(names)
 
 
 def task_layout(model: IKModel, n_spheres: int = 0) -> TaskLayout:
@@ -82,6 +97,7 @@ def task_layout(model: IKModel, n_spheres: int = 0) -> TaskLayout:
     add("joint_lower", [f"joint{i}_lower" for i in model.limited])
     add("joint_upper", [f"joint{i}_upper" for i in model.limited])
     add("clearance", list(model.pairs.names))
+    add("far_ends", list(far_end_names(model.pairs)))
     add("spheres", [f"{g}|sphere{k}" for k in range(n_spheres) for g in model.pairs.geom_names])
     add(
         "box",
@@ -135,7 +151,8 @@ def set_tasks(
 
     Joint limits (lower then upper, for each limited joint, minus ``joint_margin_rad``); then each
     clearance pair's surface distance minus ``clearance_m`` (:func:`bcijax.ik.clearance.clearance`,
-    gradient the distance Jacobian, threshold ``clearance_activation_m``); then each sphere's surface
+    gradient the distance Jacobian, threshold ``clearance_activation_m``); then the same for the
+    far ends of the capsules against faces (:func:`far_end_names`); then each sphere's surface
     distance to each arm geom (``|p* - c| - radius - r``, the radius holding the margin); then the
     tool's box faces. ``tool``: the tool's (position (3, ...), position Jacobian (3, nv, ...)), when
     the caller has computed them (only the box faces use it).
@@ -157,10 +174,14 @@ def set_tasks(
     thresholds = [jnp.broadcast_to(params.joint_activation_rad, (2 * idx.size, *batch))]
     n_pairs = len(model.pairs.names)
     if n_pairs:
-        c = arm_clearance.clearance(model.kin, model.pairs, q)
+        c, e = arm_clearance.clearance_with_far_ends(model.kin, model.pairs, q)  # one pass for both
         sigma.append(c.distance_m - params.clearance_m)
         G.append(c.jacobian)
         thresholds.append(jnp.broadcast_to(params.clearance_activation_m, (n_pairs, *batch)))
+        if e.distance_m.shape[0]:  # the capsules' far ends against faces (far_end_names)
+            sigma.append(e.distance_m - params.clearance_m)
+            G.append(e.jacobian)
+            thresholds.append(jnp.broadcast_to(params.clearance_activation_m, e.distance_m.shape))
     n_obs = params.sphere_radii_m.shape[-1]
     if n_obs and len(model.pairs.geom_names):
         d, jac = _sphere_tasks(model, params, q)
