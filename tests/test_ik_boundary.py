@@ -56,7 +56,9 @@ def test_every_capsule_against_a_face_has_its_far_end_as_a_set_task():
     model = srmtp.ik_model(JACO, "grasp")
     layout = tasks.task_layout(model)
     ends = layout.names[layout.rows("far_ends")]
-    assert ends == tuple(f"{g}@far|table" for g in model.pairs.geom_names)  # every Jaco2 arm geom is a capsule
+    assert ends == tuple(
+        f"{g}@far|table" for g in model.pairs.geom_names
+    )  # every Jaco2 arm geom is a capsule
     params = srmtp.ik_params(clearance_m=0.0, dtype=jnp.float64)
     rng = np.random.default_rng(0)
     for q in rng.uniform(0.0, 2 * np.pi, (8, JACO.nv)):  # float64 (tests/conftest.py)

@@ -30,7 +30,9 @@ def _problem(seed=11):
     q = rng.uniform(LO, HI, (B, 7))
     q[: B // 4, 3] = LO[3] + rng.uniform(0.0, 0.04, B // 4)  # joint 4 inside its lower activation band
     q_goal = np.clip(q + rng.normal(0, 0.6, q.shape), LO, HI)
-    p, R = jax.jit(jax.vmap(lambda qi: kinematics.site_pose(MODEL.kin, qi, MODEL.tool_site)))(jnp.asarray(q_goal))
+    p, R = jax.jit(jax.vmap(lambda qi: kinematics.site_pose(MODEL.kin, qi, MODEL.tool_site)))(
+        jnp.asarray(q_goal)
+    )
     p = np.asarray(p).copy()
     p[: B // 2, 2] = -0.05  # half the targets below the table top
     return jnp.asarray(q), jnp.asarray(p), jnp.asarray(R)
@@ -66,6 +68,7 @@ def test_vmap_runs_batch_last_and_equals_the_plain_fast_path_one_arm_at_a_time()
     capacity = modes.compaction_capacity((B,))
     assert capacity is not None and clearance_frozen.sum() > 2 * capacity  # several compaction chunks
     assert joint_frozen.sum() >= 5 and free.sum() >= 5
+
     # the rule took the batch-last path: only it has the compaction's sort of the arms to search
     def program(step):
         return str(jax.make_jaxpr(jax.vmap(lambda *x: step(MODEL, PARAMS, *x)))(q, p, R))

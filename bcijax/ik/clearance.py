@@ -193,7 +193,9 @@ def _clearance(kin: Kinematics, pairs: ClearancePairs, q: jax.Array, frames, far
         return _empty(kin, batch, dtype), _empty(kin, batch, dtype)
     s, n, p = jnp.concatenate(out_s), jnp.concatenate(out_n), jnp.concatenate(out_p)
     geoms = pairs.pair_geom
-    pair_out = Clearance(s - r, p - r[:, None] * n, p - s[:, None] * n, n, distance_jacobian(pairs, frames, geoms, p, n))
+    pair_out = Clearance(
+        s - r, p - r[:, None] * n, p - s[:, None] * n, n, distance_jacobian(pairs, frames, geoms, p, n)
+    )
     if not far.size:
         return pair_out, _empty(kin, batch, dtype)
     s_e, n_e, p_e, r_e = jnp.concatenate(end_s), jnp.concatenate(end_n), jnp.concatenate(end_p), r[far]

@@ -30,9 +30,7 @@ steps, 7,680 by default: 0.43 MB in float32).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -40,199 +38,37 @@ import numpy as np
 
 from bcijax.batch import map_chunked
 from bcijax.errors import InvalidParameter
-from bcijax.filters import ArgmaxParams, CascadeParams, argmax_filter, cascade_filter
-from bcijax.ik import kinematics, quaternion, srmtp
-from bcijax.ik.tasks import task_layout
-from bcijax.params import Integer, ParamSpec, Real, Rule
-from bcijax.policies import mode_machine
+from bcijax.ik import quaternion
 from bcijax.sim import arm_check
-from bcijax.sim.plant import KINEMATIC, Plant
-from bcijax.users import mi
-from bcijax.users import pick_place_intention as intention
-
-N_CLASSES = 4
-FILTERS = {"cascade": cascade_filter, "argmax": argmax_filter}
-
-
-@jax.tree_util.register_static
-@dataclasses.dataclass(frozen=True)
-class TrialConfig:
-    """Static structure of a trial (what changes shapes or code paths)."""
-
-    ik: srmtp.IKModel  # the arm, its tool, its set-based tasks and the IK law/solver
-    filter: str = "cascade"  # "cascade" (the seed's filters) or "argmax" (without filters)
-    control_per_filter: int = 4  # control steps per filter step: 4 x 16 Hz = 64 Hz
-    n_filter_steps: int = 1920  # trial length in filter steps: 120 s at 16 Hz
-    plant: Plant = KINEMATIC
-    safety_tol: float = 2e-3  # m or rad: a set-based task below -safety_tol is a safety failure
-    place_tol_m: float = 0.06  # m, physics: a placed object within this of the target (the ROA radius)
-    upright_tol_rad: float = 0.35  # rad, physics: a placed object tilted by more has fallen over
-    log: bool = False  # also return the per-step log (16 Hz)
-
-    def __post_init__(self):
-        if self.filter not in FILTERS:
-            raise InvalidParameter("filter", self.filter, f"must be one of {sorted(FILTERS)}")
-        for name in ("control_per_filter", "n_filter_steps"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise InvalidParameter(name, value, "must be a positive integer")
-
-
-class TrialParams(NamedTuple):
-    """Everything a trial depends on besides its PRNG key (all traced: sweep any leaf)."""
-
-    mi: mi.MIUserParams  # the classifier output model; mi.dt_s is the filter period
-    user: intention.PickPlaceUserParams
-    filter: CascadeParams | ArgmaxParams
-    policy: mode_machine.PolicyParams
-    ik: srmtp.IKParams  # ik.dt_s is the control period, mi.dt_s / control_per_filter (PERIOD_SPEC)
-    tasks: mode_machine.TaskSequence
-    q0_rad: jax.Array  # (nv,) rad, start configuration
-    object_m: jax.Array  # (3,) m, where the object's grasp point is at the start (base frame)
-    reset_filter_on_switch: jax.Array  # () bool, restart the filter when the mode changes
-
-
-class _Periods(NamedTuple):
-    """The periods a trial's components must agree on (a view of TrialConfig and TrialParams)."""
-
-    mi_dt_s: jax.Array  # () s, the classifier (filter) period
-    ik_dt_s: jax.Array  # () s, the IK's integration period
-    control_per_filter: jax.Array  # () int, control steps per filter step (TrialConfig)
-
-
-#: The cross-field rule on the trial's periods.
-PERIOD_SPEC = ParamSpec(
-    _Periods,
-    {
-        "mi_dt_s": Real(0.0, lo_open=True),
-        "ik_dt_s": Real(0.0, lo_open=True),
-        "control_per_filter": Integer(1),
-    },
-    rules=[
-        Rule(
-            ("mi_dt_s", "ik_dt_s", "control_per_filter"),
-            lambda f, c, n: np.abs(f - n * c) <= 1e-6 * f,
-            "ik.dt_s must equal the control period mi.dt_s / control_per_filter (relative tolerance 1e-6)",
-        )
-    ],
+from bcijax.sim.pick_place_config import (  # noqa: F401  (the trial's names, as before the split)
+    FILTERS,
+    N_CLASSES,
+    PERIOD_SPEC,
+    TrialConfig,
+    TrialParams,
+    check_trial_params,
+    trial_params,
 )
-
-
-def check_trial_params(config: TrialConfig, params: TrialParams) -> None:
-    """Raise :class:`~bcijax.errors.InvalidParameter` if ``params`` do not fit ``config``.
-
-    Rules: :data:`PERIOD_SPEC` (``ik.dt_s = mi.dt_s / control_per_filter``, elementwise over batch
-    axes); ``q0_rad`` has one angle per joint of ``config.ik``; ``object_m`` is a 3-vector.
-    Needs concrete values (call it outside ``jit``).
-    """
-    PERIOD_SPEC.build(
-        {
-            "mi_dt_s": np.asarray(params.mi.dt_s, np.float64),
-            "ik_dt_s": np.asarray(params.ik.dt_s, np.float64),
-            "control_per_filter": config.control_per_filter,
-        }
-    )
-    nv = len(config.ik.vmax)
-    if np.shape(params.q0_rad)[-1:] != (nv,):
-        raise InvalidParameter("q0_rad", np.shape(params.q0_rad), f"must end with one angle per joint ({nv})")
-    if np.shape(params.object_m)[-1:] != (3,):
-        raise InvalidParameter("object_m", np.shape(params.object_m), "must be a 3-vector (m, base frame)")
-
-
-def trial_params(
-    config: TrialConfig,
-    *,
-    mi: mi.MIUserParams,
-    user: intention.PickPlaceUserParams,
-    filter: CascadeParams | ArgmaxParams,
-    policy: mode_machine.PolicyParams,
-    ik: srmtp.IKParams,
-    tasks: mode_machine.TaskSequence,
-    q0_rad,
-    object_m=None,
-    reset_filter_on_switch: bool = True,
-) -> TrialParams:
-    """Validated :class:`TrialParams` for ``config`` (:func:`check_trial_params`).
-
-    ``object_m`` defaults to the first task's target (the object is where the first grasp expects it).
-    """
-    dtype = policy.v_des_m_s.dtype
-    params = TrialParams(
-        mi=mi,
-        user=user,
-        filter=filter,
-        policy=policy,
-        ik=ik,
-        tasks=tasks,
-        q0_rad=jnp.asarray(q0_rad, dtype),
-        object_m=jnp.asarray(tasks.target_m[0] if object_m is None else object_m, dtype),
-        reset_filter_on_switch=jnp.asarray(reset_filter_on_switch, bool),
-    )
-    check_trial_params(config, params)
-    return params
-
-
-class TrialResult(NamedTuple):
-    """Summary of one trial."""
-
-    completed: jax.Array  # () bool, every task done within the trial length
-    time_s: jax.Array  # () s, completion time (inf if not completed)
-    failed_grasp: jax.Array  # () bool, a grasp closed outside the tolerances (the run stopped there)
-    safety_violated: jax.Array  # () bool, a set-based task went below -safety_tol
-    min_joint_margin_rad: jax.Array  # () rad, smallest joint-limit margin over the trial
-    min_table_clearance_m: jax.Array  # () m, smallest table clearance (minus the required one)
-    tasks_done: jax.Array  # () int32
-    aborts: jax.Array  # () int32
-    switches: jax.Array  # () int32, mode changes
-    commands: jax.Array  # () int32, filter steps with a command
-    wrong_commands: jax.Array  # () int32, commands different from a non-rest intention
-    arm_contact: jax.Array  # () bool, the arm touched an obstacle (physics plants; also safety_violated)
-    object_lost: jax.Array  # () bool, the object slipped, or was not left standing at its target (physics)
-    user_2d_s: jax.Array  # () s, time in user 2-D control until the run ended (done, failed grasp, limit)
-    robot_s: jax.Array  # () s, time in robot control until then
-    user_1d_s: jax.Array  # () s, time in user 1-D control until then
-
-
-#: TrialResult's time per control mode, in mode_machine.Mode order.
-MODE_TIMES = ("user_2d_s", "robot_s", "user_1d_s")
-
-
-class TrialLog(NamedTuple):
-    """Per filter step (16 Hz) log of one trial (leading axis: time)."""
-
-    time_s: jax.Array  # (T,) s
-    mode: jax.Array  # (T,) int32, mode_machine.Mode
-    phase: jax.Array  # (T,) int32, mode_machine.Phase
-    task: jax.Array  # (T,) int32
-    intention: jax.Array  # (T,) int32, Command value or REST
-    command: jax.Array  # (T,) int32, filter output, Command value or -1
-    probs: jax.Array  # (T, 4) classifier probabilities
-    y_direction: jax.Array  # (T,) cascade filter 1 output (0.5 for argmax)
-    y_sense: jax.Array  # (T,) cascade filter 2 output (0.5 for argmax)
-    s: jax.Array  # (T,) user 1-D segment parameter
-    p_des_m: jax.Array  # (T, 3) m, desired end-effector position
-    quat_des: jax.Array  # (T, 4) desired orientation (w, x, y, z)
-    p_ee_m: jax.Array  # (T, 3) m, actual end-effector position
-    quat_ee: jax.Array  # (T, 4) actual orientation (w, x, y, z)
-    q_rad: jax.Array  # (T, nv) rad
-    object_m: jax.Array  # (T, 3) m, the object's grasp point
-    holding: jax.Array  # (T,) bool, the gripper holds the object
-
-
-class JointLog(NamedTuple):
-    """One trial's joints at every control step (leading axis: n_filter_steps x control_per_filter)."""
-
-    q_rad: jax.Array  # (T_c, nv) rad, joint angles at the start of each control step
-    qdot_rad_s: jax.Array  # (T_c, nv) rad/s, the commanded joint velocities of that step
-
-
-def _set_task_minima(model: srmtp.IKModel, params: srmtp.IKParams, sigma: jax.Array) -> jax.Array:
-    """The smallest joint-limit task and the smallest other set task (clearance, spheres, box), by the
-    task layout; inf where there is none."""
-    layout = task_layout(model, params.sphere_radii_m.shape[-1])
-    joints, rest = sigma[layout.joints], sigma[layout.cartesian]
-    inf = jnp.asarray(jnp.inf, sigma.dtype)
-    return jnp.stack([jnp.min(joints, initial=inf), jnp.min(rest, initial=inf)])
+from bcijax.sim.pick_place_control import (  # noqa: F401  (the trial's names, as before the split)
+    Controller,
+    Sample,
+    TickAux,
+    control,
+    controller_init,
+    tick_begin,
+    tick_end,
+    tick_filter,
+    tick_sample,
+)
+from bcijax.sim.pick_place_results import (  # noqa: F401  (the trial's names, as before the split)
+    MODE_TIMES,
+    JointLog,
+    TrialLog,
+    TrialResult,
+    finish,
+    log_table,
+)
+from bcijax.sim.plant import Plant
 
 
 def trial(config: TrialConfig, params: TrialParams, key: jax.Array) -> tuple[TrialResult, TrialLog | None]:
@@ -247,134 +83,6 @@ def trial_joints(config: TrialConfig, params: TrialParams, key: jax.Array) -> tu
     """:func:`trial`'s result and its :class:`JointLog` (every control step), for the MuJoCo judge."""
     result, _, joints = _trial(config, params, key, joints=True)
     return result, joints
-
-
-class Controller(NamedTuple):
-    """Everything a trial carries besides the plant: the jitted control step's state (one trial)."""
-
-    mi: mi.MIUserState
-    filter: object  # the filter's state (cascade or argmax)
-    user: intention.PickPlaceUserState
-    policy: mode_machine.PolicyState
-    minima: jax.Array  # (2,) minima of the joint and the table tasks
-    counts: jax.Array  # (5,) int32, commands, wrong commands, filter periods in each Mode (run not over)
-    command: jax.Array  # () int32, this filter period's command (-1: none)
-    mode_at_tick: jax.Array  # () int32, the machine's mode when the filter period began
-
-
-class TickAux(NamedTuple):
-    """What :func:`tick_begin` saw, for the log."""
-
-    p_ee_m: jax.Array
-    R_ee: jax.Array
-    q_rad: jax.Array
-    wanted: jax.Array
-    probs: jax.Array
-    f_out: object
-
-
-def controller_init(config: TrialConfig, params: TrialParams, key: jax.Array, q0_rad: jax.Array):
-    """The :class:`Controller` at the start of a trial with the arm at ``q0_rad`` and the (2, 2) keys
-    ``(k_init, k_run)`` split from ``key``: returns ``(controller, k_run)``; the filter period ``i``
-    uses ``jax.random.split(k_run, n_filter_steps)[i]``."""
-    model = config.ik
-    filt = FILTERS[config.filter]
-    k_init, k_run = jax.random.split(key)
-    p0, _ = kinematics.site_pose(model.kin, q0_rad, model.tool_site)
-    dtype = p0.dtype
-    policy0 = mode_machine.init(params.policy, params.tasks, p0, params.object_m)
-    ctrl = Controller(
-        mi=mi.init(params.mi, k_init, N_CLASSES),
-        filter=filt.init(params.filter),
-        user=intention.init(),
-        policy=policy0,
-        minima=jnp.full(2, jnp.inf, dtype),
-        counts=jnp.zeros(2 + len(mode_machine.Mode), jnp.int32),
-        command=jnp.asarray(-1, jnp.int32),
-        mode_at_tick=policy0.mode,
-    )
-    return ctrl, k_run
-
-
-class Sample(NamedTuple):
-    """What the user and the classifier produced at the start of a filter period (:func:`tick_sample`)."""
-
-    p_ee_m: jax.Array  # (3,) m, the end effector the user saw
-    R_ee: jax.Array  # (3, 3)
-    q_rad: jax.Array  # (nv,) rad
-    wanted: jax.Array  # () int32, the user's intention (Command value, or -1: rest)
-    probs: jax.Array  # (4,) the classifier's output
-
-
-def tick_sample(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, key: jax.Array):
-    """The synthetic side of a filter period's start: the user sees the end effector at ``q`` and the
-    classifier emits a sample (PRNG ``key``). Returns ``(controller, sample)``. On the robot the
-    classifier stream replaces this (:func:`tick_filter` takes its sample)."""
-    model = config.ik
-    separation = mi.separation_for_accuracy(params.mi.accuracy, N_CLASSES)
-    p_ee, R_ee = kinematics.site_pose(model.kin, q, model.tool_site)
-    user, wanted = intention.intention(params.user, ctrl.user, params.policy, params.tasks, ctrl.policy, p_ee)
-    mi_state, sample = mi.step(params.mi, ctrl.mi, wanted, key, separation)
-    return ctrl._replace(mi=mi_state, user=user), Sample(p_ee, R_ee, q, wanted, sample.probs)
-
-
-def tick_filter(
-    config: TrialConfig, params: TrialParams, ctrl: Controller, probs: jax.Array, wanted: jax.Array
-):
-    """The device's side of a filter period's start: the filter decides this period's command from the
-    classifier's ``probs`` (4,) (a sample that is not a probability vector gives no command, as inside
-    every filter); ``wanted`` (the intention, -1 when unknown, as on the robot) only counts wrong
-    commands. Returns ``(controller, filter output)``."""
-    filt = FILTERS[config.filter]
-    f_state, f_out = filt.step(params.filter, ctrl.filter, probs)
-    command = f_out.command.astype(jnp.int32)
-    issued = command >= 0
-    running = ~(ctrl.policy.done | ctrl.policy.grasp_failed)
-    in_mode = [running & (ctrl.policy.mode == int(m)) for m in mode_machine.Mode]
-    counts = ctrl.counts + jnp.stack([issued, issued & (wanted >= 0) & (command != wanted), *in_mode]).astype(
-        jnp.int32
-    )
-    ctrl = ctrl._replace(filter=f_state, counts=counts, command=command, mode_at_tick=ctrl.policy.mode)
-    return ctrl, f_out
-
-
-def tick_begin(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, key: jax.Array):
-    """The start of a filter period: :func:`tick_sample` then :func:`tick_filter`. Returns
-    ``(controller, aux)``."""
-    ctrl, sample = tick_sample(config, params, ctrl, q, key)
-    ctrl, f_out = tick_filter(config, params, ctrl, sample.probs, sample.wanted)
-    return ctrl, TickAux(*sample, f_out)
-
-
-def control(config: TrialConfig, params: TrialParams, ctrl: Controller, q: jax.Array, object_m=None):
-    """One control period: the mode machine and the IK at the measured joints ``q`` (and, from a
-    physics plant, the measured object position ``object_m`` (3,) m; NaN or None: none). Returns
-    ``(controller, qdot, grip)``: the joint-velocity command (nv,) rad/s and the gripper command (()
-    bool, closed)."""
-    model = config.ik
-    dt_c = params.mi.dt_s / config.control_per_filter
-    policy = ctrl.policy
-    if object_m is not None:  # the physical object (NaN: the plant has none), not the machine's idea of it
-        measured = jnp.asarray(object_m, policy.object_m.dtype)
-        policy = policy._replace(object_m=jnp.where(jnp.isnan(measured), policy.object_m, measured))
-    frame = kinematics.site_jacobian(model.kin, q, model.tool_site)  # shared by the machine and the IK
-    p_ee, R_ee, _ = frame
-    # a command decided in one mode is not applied after the machine has left that mode
-    command = jnp.where(policy.mode == ctrl.mode_at_tick, ctrl.command, -1)
-    policy = mode_machine.step(params.policy, params.tasks, policy, command, p_ee, R_ee, dt_c)
-    R_des = quaternion.to_matrix(policy.quat_des)
-    out = srmtp.step(model, params.ik, q, policy.p_des_m, R_des, frame)
-    minima = jnp.minimum(ctrl.minima, _set_task_minima(model, params.ik, out.sigma))
-    return ctrl._replace(policy=policy, minima=minima), out.qdot, policy.holding
-
-
-def tick_end(config: TrialConfig, params: TrialParams, ctrl: Controller) -> Controller:
-    """The end of a filter period: evidence accumulated for one mode's commands does not carry into
-    the next mode (the filter restarts when the machine switched during the period)."""
-    filt = FILTERS[config.filter]
-    restart = (ctrl.policy.mode != ctrl.mode_at_tick) & params.reset_filter_on_switch
-    fresh = filt.init(params.filter)
-    return ctrl._replace(filter=jax.tree.map(lambda a, b: jnp.where(restart, a, b), fresh, ctrl.filter))
 
 
 def _object_obs(plant: Plant, plant_state):
@@ -443,50 +151,6 @@ def _log_row(ctrl: Controller, aux: TickAux, dtype) -> TrialLog:
         q_rad=aux.q_rad,
         object_m=policy.object_m,
         holding=policy.holding,
-    )
-
-
-def finish(
-    config: TrialConfig, params: TrialParams, ctrl: Controller, events, final_object=None
-) -> TrialResult:
-    """The :class:`TrialResult` of a trial's final controller, the plant's :class:`PlantEvents` and
-    (from a physics plant) the object's final pose ``(p (3,) m, quat (4,))``.
-
-    With a physics plant, a control period with a contact between an arm geom and an obstacle is a
-    safety failure, and the object is lost when it slipped out of the gripper or, on a completed trial,
-    does not stand (tilt <= ``config.upright_tol_rad``) within ``config.place_tol_m`` (horizontal) of
-    the last task's target.
-    """
-    policy, minima, counts = ctrl.policy, ctrl.minima, ctrl.counts
-    contact = jnp.asarray(events.contact_periods) > 0
-    violated = jnp.any(minima < -config.safety_tol) | contact
-    lost = jnp.asarray(events.slipped, bool)
-    if final_object is not None:
-        p_obj, quat = final_object
-        target = params.tasks.target_m[-1]
-        off = jnp.linalg.norm(p_obj[:2] - target[:2])
-        # the object's z axis against the vertical: cos(tilt) = 1 - 2 (x^2 + y^2) of its quaternion
-        cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)
-        misplaced = (off > config.place_tol_m) | (cos_tilt < np.cos(config.upright_tol_rad))
-        lost = lost | (policy.done & misplaced)
-    return TrialResult(
-        completed=policy.done,
-        time_s=policy.done_time_s,
-        failed_grasp=policy.grasp_failed,
-        safety_violated=violated,
-        min_joint_margin_rad=minima[0],
-        min_table_clearance_m=minima[1],
-        tasks_done=policy.task,
-        aborts=policy.aborts,
-        switches=policy.switches,
-        commands=counts[0],
-        wrong_commands=counts[1],
-        arm_contact=contact,
-        object_lost=lost,
-        **{
-            name: counts[2 + int(m)].astype(params.mi.dt_s.dtype) * params.mi.dt_s
-            for name, m in zip(MODE_TIMES, mode_machine.Mode, strict=True)
-        },
     )
 
 
@@ -596,18 +260,3 @@ def judged_trials(
             pool.shutdown(cancel_futures=True)
     cat = lambda *parts: np.concatenate(parts, axis=0)  # noqa: E731
     return jax.tree.map(cat, *results), arm_check.Margins(*(cat(*f) for f in zip(*margins, strict=True)))
-
-
-def log_table(log: TrialLog):
-    """A trial log as a pandas DataFrame, one row per filter step (vectors split into columns)."""
-    import pandas as pd
-
-    columns = {}
-    for name, value in log._asdict().items():
-        value = np.asarray(value)
-        if value.ndim == 1:
-            columns[name] = value
-        else:
-            for i in range(value.shape[1]):
-                columns[f"{name}_{i}"] = value[:, i]
-    return pd.DataFrame(columns)
