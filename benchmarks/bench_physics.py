@@ -3,7 +3,8 @@ the CPU, and 1,000 pick-and-place trials of 120 s with physics, host-stepped on 
 same trials one at a time and against the kinematic in-graph trials, all in one run on this machine.
 
     .venv/bin/python benchmarks/bench_physics.py [--trials 1000] [--serial 3] [--quick] [--out DIR]
-        [--only c mjx pick] [--batches 1 256 4096] [--big-timeout-s 180]
+        [--only c mjx pick wam] [--batches 1 256 4096] [--big-timeout-s 180] [--lanes 1 2]
+        [--no-kinematic] [--wam-episodes 1000] [--wam-moves M]
 
 **Physics steps per second** (``bcijax.sim.physics.scene`` of ``physics_config(arm, T_c)``, ``T_c`` the
 pick-and-place control period, 1/64 s: the Jaco2 at 4 substeps of 3.9 ms, the WAM at 8 of 2 ms). The arm
@@ -35,21 +36,34 @@ PRNG keys ``split(PRNGKey(0), n)``):
 - ``kinematic, in graph``: ``pick_place_trial.run_trials`` on the kinematic plant in chunks of
   ``--chunk`` (the baseline; the compilation is the first call on one chunk, as in
   ``bench_pick_place.py``);
-- ``host-stepped, BatchPhysics``: ``host_stepped.run_pick_place`` on ``host_physics.BatchPhysics`` of
-  all trials, on every core. Its jitted pieces are cached per ``TrialConfig``, and ``n_filter_steps`` is
-  part of it, so a short warm-up run would compile other functions: instead one run is timed in parts
-  through a timing proxy around the plant, the first ``WARM_TICKS`` filter periods (which compile
-  ``init`` and ``step``) apart from the rest, and the rest scaled to the whole trial is the time after
-  compilation. The proxy also sums the time spent in the plant (MuJoCo C) against the rest (the jitted
-  control step, the transfers, Python), and ``jax.monitoring``'s compile-duration events say how long
-  JAX traced and compiled in each part (none is expected after the first periods);
+- ``host-stepped, BatchPhysics``: ``host_stepped.run_pick_place`` on ``host_physics.BatchPhysics`` of all
+  trials, on every core, once per ``--lanes`` value in turn (1: the unsplit runner; 2: the pipelined one,
+  each lane's control step overlapping the other lane's MuJoCo C step), with a note saying whether their
+  results are identical. Its jitted pieces are cached per ``TrialConfig``, and ``n_filter_steps`` is part
+  of it, so a short warm-up run would compile other functions: instead one run is timed in parts through a
+  timing proxy around the plant, the first ``WARM_TICKS`` filter periods (which compile ``init`` and
+  ``step``) apart from the rest, and the rest scaled to the whole trial is the time after compilation. The
+  proxy also sums the time spent in the plant (MuJoCo C) against the rest (the jitted control step, the
+  transfers, Python), and ``jax.monitoring``'s compile-duration events say how long JAX traced and
+  compiled in each part (none is expected after the first periods);
 - ``host-stepped, one at a time``: the same with ``n = 1`` (``BatchPhysics(config, 1, nthread=1)``) for
   ``--serial`` trials of the whole length after one untimed-for-the-rate trial (its compilation), per
   trial; the trials reuse the first keys, and their outcomes are compared with the batch's.
 
+``--no-kinematic`` skips the in-graph baseline, ``--serial 0`` the trials one at a time.
+
+**WAM episodes with physics** (``--only wam``): ``--wam-episodes`` ErrP episodes as ``jaquier-wam``
+drives the arm (user s3, target (4;5) from (4;2), keys ``split(PRNGKey(0), n)``; every episode
+the episode config's maximum of actions long, an episode that converged early holding still), host-stepped by
+``host_stepped.run_reach`` on ``BatchPhysics`` of the WAM scene, once per ``--lanes``; the first move
+(compilation) timed apart and the rest scaled to the whole episode; ``--wam-moves M`` times the first
+M moves only (extrapolated).
+
 Targets (issue 14): the 1,000 trials under 5 minutes after compilation on 2 cores, and at least 10x
-faster per trial than one at a time. Printed: Markdown tables with the CPU model, the load average
-before and after; ``--out DIR`` writes ``steps.csv``, ``pick_place.csv`` and ``raw.json``. ``--quick``
+faster per trial than one at a time (issue 27: under 300 s, with MuJoCo C's share).
+
+Printed: Markdown tables with the CPU model, the load average before and after; ``--out DIR`` writes
+``steps.csv``, ``pick_place.csv``, ``raw.json`` (and ``wam.csv``, ``wam.json``). ``--quick``
 is a smoke run of every part at tiny sizes (batches 1 and 4, 8 trials of 16 filter steps, 1 alone),
 still several minutes here: most of it is compiling. The default sizes take 25-35 min on the 2-core VM
 (about 4 min of it in compilations, up to 6 min in MJX at 4,096 if it hangs).
@@ -359,12 +373,15 @@ def mjx_rows(arm: str, q0, dt: float, batches: list[int], args) -> list[dict]:
 class TimedPlant:
     """A plant's interface around ``plant``, timing the run: marks after ``mark_periods`` control periods
     and at ``events()``, and the seconds spent in the plant's ``grip``/``step``/``position``/
-    ``object_pose`` (total and before the mark)."""
+    ``object_pose`` (total and before the mark), its row views' (``part``, the pipelined runner's lanes)
+    included: their calls run one at a time on the runner's thread, so the sum is the wall time spent
+    in MuJoCo C (and the plant's NumPy), part of it overlapped by XLA computing another lane's step. A
+    control period counts when every row has stepped."""
 
     def __init__(self, plant, mark_periods: int, clock: CompileClock):
         self.plant, self.mark_periods, self.clock = plant, mark_periods, clock
         self.n, self.config = plant.n, plant.config
-        self.periods, self.plant_s, self.plant_s_at_mark = 0, 0.0, 0.0
+        self.periods, self.rows_stepped, self.plant_s, self.plant_s_at_mark = 0, 0, 0.0, 0.0
         self.t_reset = self.t_mark = self.t_events = None
         self.compile_at_mark = self.compile_at_events = None
 
@@ -389,15 +406,44 @@ class TimedPlant:
 
     def step(self, qdot_rad_s, dt_s):
         self._timed(self.plant.step, qdot_rad_s, dt_s)
-        self.periods += 1
-        if self.periods == self.mark_periods:
-            self.t_mark, self.plant_s_at_mark = time.perf_counter(), self.plant_s
-            self.compile_at_mark = self.clock.seconds
+        self._stepped(self.n)
+
+    def part(self, rows):
+        return TimedRows(self, self.plant.part(rows))
+
+    def _stepped(self, rows: int):
+        self.rows_stepped += rows
+        if self.rows_stepped >= self.n:
+            self.rows_stepped -= self.n
+            self.periods += 1
+            if self.periods == self.mark_periods:
+                self.t_mark, self.plant_s_at_mark = time.perf_counter(), self.plant_s
+                self.compile_at_mark = self.clock.seconds
 
     def events(self):
         self.t_events = time.perf_counter()
         self.compile_at_events = self.clock.seconds
         return self.plant.events()
+
+
+class TimedRows:
+    """A row view of a :class:`TimedPlant`'s plant, timed into it."""
+
+    def __init__(self, timed: TimedPlant, part):
+        self.timed, self.part, self.n = timed, part, part.n
+
+    def position(self):
+        return self.timed._timed(self.part.position)
+
+    def object_pose(self):
+        return self.timed._timed(self.part.object_pose)
+
+    def grip(self, closed):
+        return self.timed._timed(self.part.grip, closed)
+
+    def step(self, qdot_rad_s, dt_s):
+        self.timed._timed(self.part.step, qdot_rad_s, dt_s)
+        self.timed._stepped(self.n)
 
 
 def outcome_counts(result) -> dict:
@@ -409,8 +455,11 @@ def outcome_counts(result) -> dict:
     return out
 
 
-def host_stepped(config, params, keys, pconfig, nthread: int, warm_ticks: int, clock: CompileClock) -> dict:
-    """One timed ``run_pick_place`` on ``BatchPhysics(pconfig, n, nthread)``, split at ``warm_ticks``."""
+def host_stepped(
+    config, params, keys, pconfig, nthread: int, warm_ticks: int, clock: CompileClock, lanes: int = 1
+) -> dict:
+    """One timed ``run_pick_place`` on ``BatchPhysics(pconfig, n, nthread)`` in ``lanes`` pipelined
+    lanes (1: unsplit), split at ``warm_ticks``."""
     from bcijax.sim import host_stepped as hs
     from bcijax.sim.host_physics import BatchPhysics
 
@@ -420,7 +469,7 @@ def host_stepped(config, params, keys, pconfig, nthread: int, warm_ticks: int, c
     )
     compiled0 = clock.seconds
     start = time.perf_counter()
-    result = hs.run_pick_place(config, params, keys, plant)
+    result = hs.run_pick_place(config, params, keys, plant, lanes=lanes)
     end = time.perf_counter()
     rest_ticks = config.n_filter_steps - warm_ticks
     rest_s = plant.t_events - plant.t_mark
@@ -468,110 +517,250 @@ def pick_place_rows(args) -> tuple[list[dict], list[str], str]:
     size = f"{args.trials:,} x {seconds_of_trial:.0f} s"
 
     clock = CompileClock()
-    # the kinematic in-graph baseline: compile on one chunk, then every trial
-    chunk = min(args.chunk, args.trials)
-    compiled0 = clock.seconds
-    start = time.perf_counter()
-    ppt.run_trials(config, params, keys[:chunk], chunk_size=chunk)
-    first = time.perf_counter() - start
-    kin_compile = clock.seconds - compiled0
-    start = time.perf_counter()
-    kin = ppt.run_trials(config, params, keys, chunk_size=chunk)
-    wall = time.perf_counter() - start
-    kin_compile_after = clock.seconds - compiled0 - kin_compile
-    print(f"  kinematic in graph: {first:.0f} s first chunk, {wall:.0f} s all", flush=True)
-    notes.append(
-        f"kinematic in graph: JAX compiled {kin_compile:.1f} s in the first call and "
-        f"{kin_compile_after:.2f} s in the timed one"
-    )
-    rows.append(
-        dict(
-            run=f"kinematic, in graph (run_trials, chunks of {chunk})",
-            trials=args.trials,
-            compile_s=first,
-            compile_what=f"first call on one chunk of {chunk} (JAX compiling {kin_compile:.1f} s)",
-            jax_compile_after_s=kin_compile_after,
-            after_compile_s=wall,
-            per_trial_s=wall / args.trials,
-            plant_share=None,
-            **outcome_counts(kin),
+    if args.kinematic:  # the kinematic in-graph baseline: compile on one chunk, then every trial
+        chunk = min(args.chunk, args.trials)
+        compiled0 = clock.seconds
+        start = time.perf_counter()
+        ppt.run_trials(config, params, keys[:chunk], chunk_size=chunk)
+        first = time.perf_counter() - start
+        kin_compile = clock.seconds - compiled0
+        start = time.perf_counter()
+        kin = ppt.run_trials(config, params, keys, chunk_size=chunk)
+        wall = time.perf_counter() - start
+        kin_compile_after = clock.seconds - compiled0 - kin_compile
+        print(f"  kinematic in graph: {first:.0f} s first chunk, {wall:.0f} s all", flush=True)
+        notes.append(
+            f"kinematic in graph: JAX compiled {kin_compile:.1f} s in the first call and "
+            f"{kin_compile_after:.2f} s in the timed one"
         )
-    )
+        rows.append(
+            dict(
+                run=f"kinematic, in graph (run_trials, chunks of {chunk})",
+                trials=args.trials,
+                compile_s=first,
+                compile_what=f"first call on one chunk of {chunk} (JAX compiling {kin_compile:.1f} s)",
+                jax_compile_after_s=kin_compile_after,
+                after_compile_s=wall,
+                per_trial_s=wall / args.trials,
+                plant_share=None,
+                **outcome_counts(kin),
+            )
+        )
 
-    # host-stepped on BatchPhysics, all trials, every core
+    # host-stepped on BatchPhysics, all trials, every core: unsplit and pipelined (--lanes), in turn
     cores = len(os.sched_getaffinity(0))
-    hb = host_stepped(config, params, keys, pconfig, 0, warm_ticks, clock)
-    print(
-        f"  host-stepped batch: {hb['wall_s']:.0f} s in all, {hb['warm_s']:.0f} s first {warm_ticks} ticks",
-        flush=True,
-    )
-    rows.append(
-        dict(
-            run=f"host-stepped, BatchPhysics of {args.trials:,} on {cores} cores",
-            trials=args.trials,
-            compile_s=hb["warm_s"] + hb["finish_s"],
-            compile_what=f"first {warm_ticks} filter periods ({hb['warm_s']:.1f} s, of which init "
-            f"{hb['init_s']:.1f} s) + finish ({hb['finish_s']:.1f} s); JAX compiling "
-            f"{hb['jax_compile_s']:.1f} s",
-            after_compile_s=hb["after_compile_s"],
-            per_trial_s=hb["after_compile_s"] / args.trials,
-            plant_share=hb["plant_share"],
-            wall_s=hb["wall_s"],
-            physics_steps_per_s=hb["physics_steps_per_s"],
-            **outcome_counts(hb["result"]),
+    batched = {}
+    for lanes in args.lanes:
+        hb = host_stepped(config, params, keys, pconfig, 0, warm_ticks, clock, lanes)
+        batched[lanes] = hb
+        how = "unsplit" if lanes == 1 else f"{lanes} pipelined lanes"
+        print(
+            f"  host-stepped batch, {how}: {hb['wall_s']:.0f} s in all, {hb['warm_s']:.0f} s first "
+            f"{warm_ticks} ticks, {hb['after_compile_s']:.0f} s after compilation",
+            flush=True,
         )
-    )
-    notes.append(
-        f"host-stepped batch: one run of {hb['wall_s']:.1f} s; the {hb['rest_ticks']} filter periods "
-        f"after the first {warm_ticks} took {hb['rest_s']:.1f} s, scaled to {config.n_filter_steps} = "
-        f"{hb['after_compile_s']:.1f} s after compilation; MuJoCo C (grip, step, reads) "
-        f"{hb['plant_share']:.0%} of it at {hb['physics_steps_per_s']:,.0f} physics steps/s; "
-        f"the jitted step's cache holds {hb['step_cache_size']} compilation(s) after the run; JAX "
-        f"compiled for {hb['jax_compile_warm_s']:.1f} s in the first {warm_ticks} periods and "
-        f"{hb['jax_compile_rest_s']:.2f} s after them (jax.monitoring)"
-    )
+        rows.append(
+            dict(
+                run=f"host-stepped, BatchPhysics of {args.trials:,} on {cores} cores, {how}",
+                trials=args.trials,
+                lanes=lanes,
+                compile_s=hb["warm_s"] + hb["finish_s"],
+                compile_what=f"first {warm_ticks} filter periods ({hb['warm_s']:.1f} s, of which init "
+                f"{hb['init_s']:.1f} s) + finish ({hb['finish_s']:.1f} s); JAX compiling "
+                f"{hb['jax_compile_s']:.1f} s",
+                after_compile_s=hb["after_compile_s"],
+                per_trial_s=hb["after_compile_s"] / args.trials,
+                plant_share=hb["plant_share"],
+                wall_s=hb["wall_s"],
+                physics_steps_per_s=hb["physics_steps_per_s"],
+                **outcome_counts(hb["result"]),
+            )
+        )
+        notes.append(
+            f"host-stepped batch, {how}: one run of {hb['wall_s']:.1f} s; the {hb['rest_ticks']} filter "
+            f"periods after the first {warm_ticks} took {hb['rest_s']:.1f} s, scaled to "
+            f"{config.n_filter_steps} = {hb['after_compile_s']:.1f} s after compilation; in MuJoCo C "
+            f"(grip, step, reads; the runner's thread waits in it) {hb['plant_share']:.0%} of it, "
+            f"{hb['plant_share'] * hb['after_compile_s']:.0f} s, at {hb['physics_steps_per_s']:,.0f} "
+            f"physics steps/s; the jitted step's cache holds {hb['step_cache_size']} compilation(s) "
+            f"after the run; JAX compiled for {hb['jax_compile_warm_s']:.1f} s in the first "
+            f"{warm_ticks} periods and {hb['jax_compile_rest_s']:.2f} s after them (jax.monitoring)"
+        )
+    if len(batched) > 1:  # the same keys, every lane setting: the same trials?
+        first, *others = batched
+        for lanes in others:
+            same = jax.tree.leaves(
+                jax.tree.map(
+                    lambda a, b: bool(np.array_equal(a, b, equal_nan=True)),
+                    batched[first]["result"],
+                    batched[lanes]["result"],
+                )
+            )
+            notes.append(
+                f"lanes {lanes} against lanes {first}, same keys: {sum(same)} of {len(same)} result "
+                f"fields identical (bit for bit)"
+            )
+    hb = batched[args.lanes[-1]]
 
-    # one at a time: n = 1, one thread (nothing to share a batch of one with)
-    serial = []
-    for i in range(args.serial + 1):
-        one = host_stepped(config, params, keys[i : i + 1], pconfig, 1, warm_ticks, clock)
-        serial.append(one)
-        print(f"  host-stepped n=1, trial {i}: {one['wall_s']:.1f} s", flush=True)
-    timed = serial[1:] if args.serial else serial
-    per_trial = float(np.mean([s["wall_s"] for s in timed]))
-    merged = jax.tree.map(lambda *a: np.concatenate(a), *[s["result"] for s in timed])
-    rows.append(
-        dict(
-            run="host-stepped, one at a time (n = 1, 1 thread)",
-            trials=len(timed),
-            compile_s=serial[0]["wall_s"],
-            compile_what=f"the first trial, whole (its compilation and its run; JAX compiling "
-            f"{serial[0]['jax_compile_s']:.1f} s)",
-            after_compile_s=per_trial * args.trials,
-            per_trial_s=per_trial,
-            plant_share=float(np.mean([s["plant_share"] for s in timed])),
-            physics_steps_per_s=float(np.mean([s["physics_steps_per_s"] for s in timed])),
-            **outcome_counts(merged),
+    if args.serial:  # one at a time: n = 1, one thread (nothing to share a batch of one with)
+        serial = []
+        for i in range(args.serial + 1):
+            one = host_stepped(config, params, keys[i : i + 1], pconfig, 1, warm_ticks, clock)
+            serial.append(one)
+            print(f"  host-stepped n=1, trial {i}: {one['wall_s']:.1f} s", flush=True)
+        timed = serial[1:]
+        per_trial = float(np.mean([s["wall_s"] for s in timed]))
+        merged = jax.tree.map(lambda *a: np.concatenate(a), *[s["result"] for s in timed])
+        rows.append(
+            dict(
+                run="host-stepped, one at a time (n = 1, 1 thread)",
+                trials=len(timed),
+                compile_s=serial[0]["wall_s"],
+                compile_what=f"the first trial, whole (its compilation and its run; JAX compiling "
+                f"{serial[0]['jax_compile_s']:.1f} s)",
+                after_compile_s=per_trial * args.trials,
+                per_trial_s=per_trial,
+                plant_share=float(np.mean([s["plant_share"] for s in timed])),
+                physics_steps_per_s=float(np.mean([s["physics_steps_per_s"] for s in timed])),
+                **outcome_counts(merged),
+            )
         )
-    )
+        notes.append(
+            f"one at a time: {len(timed)} timed trial(s) of the whole length, {per_trial:.2f} s each "
+            f"(extrapolated to {args.trials:,} in the 'after compilation' column; the first trial, with "
+            f"its compilation, took {serial[0]['wall_s']:.1f} s)"
+        )
+        # do the trials agree, batched and alone (same keys)?
+        fields = ("completed", "failed_grasp", "safety_violated", "arm_contact", "object_lost", "tasks_done")
+        same, diff = 0, 0.0
+        for i, s in enumerate(serial):
+            alone, batch = s["result"], hb["result"]
+            same += all(np.asarray(getattr(alone, f))[0] == np.asarray(getattr(batch, f))[i] for f in fields)
+            t_alone, t_batch = float(np.asarray(alone.time_s)[0]), float(np.asarray(batch.time_s)[i])
+            if t_alone != t_batch:  # inf == inf: neither completed
+                diff = max(diff, abs(t_alone - t_batch))
+        notes.append(
+            f"the same keys in the batch of {args.trials:,} and alone (n = 1): {same} of {len(serial)} "
+            f"trials with the same outcomes and tasks done; completion times differ by up to {diff:.3g} s"
+        )
+    return rows, notes, size
+
+
+# ------------------------------------------------------------------------------------------ WAM reaching
+def wam_episode_moves(episodes: int, seed: int = 0):
+    """The moves of ``episodes`` ErrP episodes as ``jaquier-wam`` drives the arm (the ``wam-reach``
+    document's defaults, user s3, target (4;5) from start (4;2), keys ``split(PRNGKey(seed), n)``):
+    from the start configuration (pointing at the centre) to the start cell, every action (an episode
+    that converged early holds still for the rest: ``wam_reach.episode_moves``), the back-off, the
+    pointing at the inferred goal. Returns (params, q0 (7,), p_from, p_to (n, M, 3) m, steps per move)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from bcijax import documents
+    from bcijax.papers import jaquier
+    from bcijax.sim import errp as ee
+    from bcijax.sim import wam_reach
+    from bcijax.studies.jaquier_table2 import START_FIXED, cell, episode_config, subject_user
+
+    doc = documents.defaults("wam-reach")
+    s = jaquier.SUBJECTS[jaquier.WAM_SUBJECT]
+    user = subject_user(doc.params.user, s.online_tpr, s.online_tnr)
+    inference, config = doc.params.inference, episode_config(doc, log=True)
+    n = config.n
+    tabs = ee.tables(config, inference)
+    target, start = cell(jaquier.TARGET_FIGS, n), cell(START_FIXED, n)
+    episode = jax.jit(jax.vmap(lambda k: ee.episode_fn(config)(inference, user, tabs, target, start, k)))
+    result, log = episode(jax.random.split(jax.random.PRNGKey(seed), episodes))
+    params = doc.params.reach
+    states_rc = jnp.stack(jnp.divmod(log.states, n), axis=-1).astype(jnp.int32)  # (n, T + 1, 2)
+    goal_rc = jnp.stack(jnp.divmod(result.inferred, n), axis=-1).astype(jnp.int32)
+    moves = jax.vmap(lambda s, k, g: wam_reach.episode_moves(params, s, k, g))
+    p_from, p_to = moves(states_rc, result.n_actions, goal_rc)
+    centre = wam_reach.cell_target_m(params, jnp.asarray((n // 2, n // 2)))
+    first = jax.vmap(lambda rc: wam_reach.cell_target_m(params, rc))(states_rc[:, 0])
+    p_from = jnp.concatenate([jnp.broadcast_to(centre, first.shape)[:, None], p_from], axis=1)
+    p_to = jnp.concatenate([first[:, None], p_to], axis=1)
+    q0 = np.asarray(wam_reach.start_configuration(params), float)
+    n_actions = np.asarray(result.n_actions)
+    return params, q0, np.asarray(p_from), np.asarray(p_to), wam_reach.action_steps(params), n_actions
+
+
+def wam_rows(args) -> tuple[list[dict], list[str], str]:
+    """``--wam-episodes`` episodes host-stepped on ``BatchPhysics`` of the WAM scene (every core), for
+    each ``--lanes``; the first move (its compilation) timed apart, the rest scaled to the episode."""
+    import jax
+    import numpy as np
+
+    from bcijax.sim import host_stepped as hs
+    from bcijax.sim import physics, wam_reach
+    from bcijax.sim.host_physics import BatchPhysics
+
+    start = time.perf_counter()
+    params, q0, p_from, p_to, steps, n_actions = wam_episode_moves(args.wam_episodes)
+    setup_s = time.perf_counter() - start
+    all_moves = p_from.shape[1]
+    moves = min(all_moves, args.wam_moves) if args.wam_moves else all_moves
+    p_from, p_to = p_from[:, :moves], p_to[:, :moves]
+    n = args.wam_episodes
+    pconfig = physics.physics_config("wam", float(params.dt_s))
+    model = wam_reach.reach_model()
+    clock = CompileClock()
+    rows, notes, finals = [], [], {}
+    cores = len(os.sched_getaffinity(0))
+    seconds = all_moves * steps * float(params.dt_s)
+    size = f"{n:,} episodes x {all_moves} moves of {steps} steps ({seconds:.1f} s)"
     notes.append(
-        f"one at a time: {len(timed)} timed trial(s) of the whole length, {per_trial:.2f} s each "
-        f"(extrapolated to {args.trials:,} in the 'after compilation' column; the first trial, with its "
-        f"compilation, took {serial[0]['wall_s']:.1f} s)"
+        f"WAM episodes: {setup_s:.1f} s to simulate the ErrP episodes and build the moves (actions "
+        f"{int(n_actions.min())}-{int(n_actions.max())}, mean {n_actions.mean():.1f}); "
+        + (f"timed on the first {moves} moves of {all_moves}" if moves < all_moves else "the whole episodes")
     )
-    # do the trials agree, batched and alone (same keys)?
-    fields = ("completed", "failed_grasp", "safety_violated", "arm_contact", "object_lost", "tasks_done")
-    same, diff = 0, 0.0
-    for i, s in enumerate(serial):
-        alone, batched = s["result"], hb["result"]
-        same += all(np.asarray(getattr(alone, f))[0] == np.asarray(getattr(batched, f))[i] for f in fields)
-        t_alone, t_batch = float(np.asarray(alone.time_s)[0]), float(np.asarray(batched.time_s)[i])
-        if t_alone != t_batch:  # inf == inf: neither completed
-            diff = max(diff, abs(t_alone - t_batch))
-    notes.append(
-        f"the same keys in the batch of {args.trials:,} and alone (n = 1): {same} of {len(serial)} trials "
-        f"with the same outcomes and tasks done; completion times differ by up to {diff:.3g} s"
-    )
+    for lanes in args.lanes:
+        plant = TimedPlant(BatchPhysics(pconfig, n), steps, clock)
+        compiled0 = clock.seconds
+        t0 = time.perf_counter()
+        q, log = hs.run_reach(model, params, q0, p_from, p_to, steps, plant, lanes=lanes)
+        end = time.perf_counter()
+        rest_s, rest_moves = end - plant.t_mark, moves - 1
+        rest_plant_s = plant.plant_s - plant.plant_s_at_mark
+        after = rest_s * (all_moves - 1) / rest_moves
+        finals[lanes] = (q, log)
+        how = "unsplit" if lanes == 1 else f"{lanes} pipelined lanes"
+        substeps = n * rest_moves * steps * pconfig.substeps
+        err = np.linalg.norm(log.p_pointer_m[:, :, -1] - p_to, axis=-1)
+        print(
+            f"  WAM host-stepped, {how}: {end - t0:.0f} s in all, {after:.0f} s after compilation", flush=True
+        )
+        rows.append(
+            dict(
+                run=f"WAM host-stepped, BatchPhysics of {n:,} on {cores} cores, {how}",
+                episodes=n,
+                lanes=lanes,
+                compile_s=plant.t_mark - t0,
+                compile_what=f"the first move ({steps} control steps; JAX compiling "
+                f"{plant.compile_at_mark - compiled0:.1f} s)",
+                after_compile_s=after,
+                per_episode_s=after / n,
+                plant_share=rest_plant_s / rest_s,
+                physics_steps_per_s=substeps / rest_plant_s,
+                wall_s=end - t0,
+                worst_end_error_mm=float(err.max() * 1e3),
+            )
+        )
+        notes.append(
+            f"WAM, {how}: {moves - 1} moves after the first in {rest_s:.1f} s, scaled to {all_moves - 1}: "
+            f"{after:.1f} s after compilation; in MuJoCo C {rest_plant_s / rest_s:.0%} "
+            f"({substeps / rest_plant_s:,.0f} physics steps/s); JAX compiled "
+            f"{clock.seconds - plant.compile_at_mark:.2f} s after the first move"
+        )
+    if len(finals) > 1:
+        first, *others = finals
+        for lanes in others:
+            same = all(
+                np.array_equal(a, b)
+                for a, b in zip(jax.tree.leaves(finals[first]), jax.tree.leaves(finals[lanes]), strict=True)
+            )
+            notes.append(f"WAM lanes {lanes} against lanes {first}: final joints and logs identical: {same}")
     return rows, notes, size
 
 
@@ -684,9 +873,19 @@ def main() -> None:
     parser.add_argument("--q0", help=argparse.SUPPRESS)
     parser.add_argument("--dt", type=float, help=argparse.SUPPRESS)
     parser.add_argument("--quick", action="store_true", help="tiny sizes: a smoke run of every part")
-    parser.add_argument("--only", nargs="+", choices=("c", "mjx", "pick"), default=["c", "mjx", "pick"])
+    parser.add_argument(
+        "--only", nargs="+", choices=("c", "mjx", "pick", "wam"), default=["c", "mjx", "pick", "wam"]
+    )
     parser.add_argument("--trials", type=int, default=1000, help="pick-and-place trials")
-    parser.add_argument("--serial", type=int, default=3, help="timed trials one at a time (n = 1)")
+    parser.add_argument("--serial", type=int, default=3, help="timed trials one at a time (n = 1; 0: none)")
+    parser.add_argument(
+        "--lanes", type=int, nargs="+", default=[1, 2], help="host-stepped runs: pipelined lanes (1: unsplit)"
+    )
+    parser.add_argument(
+        "--no-kinematic", dest="kinematic", action="store_false", help="skip the in-graph run"
+    )
+    parser.add_argument("--wam-episodes", type=int, default=1000, help="WAM ErrP episodes with physics")
+    parser.add_argument("--wam-moves", type=int, help="time the first M moves of each episode (default: all)")
     parser.add_argument("--chunk", type=int, default=500, help="kinematic in-graph chunk size")
     parser.add_argument("--filter-steps", type=int, help="trial length in filter steps (default: 1,920)")
     parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS))
@@ -705,6 +904,7 @@ def main() -> None:
         )
     if args.quick:
         args.trials, args.serial, args.chunk = min(args.trials, 8), min(args.serial, 1), min(args.chunk, 8)
+        args.wam_episodes, args.wam_moves = min(args.wam_episodes, 4), min(args.wam_moves or 3, 3)
         args.filter_steps = args.filter_steps or 16
         args.batches = [1, 4]
         args.c_steps, args.repeats, args.budget_s = min(args.c_steps, 2000), 1, 2.0
@@ -794,19 +994,58 @@ def main() -> None:
         print()
         for note in notes:
             print(f"- {note}")
-        batch = next(r for r in pick if r.get("run", "").startswith("host-stepped, BatchPhysics"))
-        alone = next(r for r in pick if r.get("run", "").startswith("host-stepped, one"))
-        ratio = alone["per_trial_s"] / batch["per_trial_s"]
-        t = batch["after_compile_s"]
+        batch = [r for r in pick if r.get("run", "").startswith("host-stepped, BatchPhysics")][-1]
+        alone = next((r for r in pick if r.get("run", "").startswith("host-stepped, one")), None)
+        t, trials = batch["after_compile_s"], batch["trials"]
+        t_1000 = t * 1000 / trials  # the batch's time is linear in its size (both parts are per trial)
         print(
-            f"- target 1: {batch['trials']:,} trials after compilation in {t:.0f} s "
-            f"(under 300 s: {'met' if t < 300 else 'missed'}; on {len(os.sched_getaffinity(0))} cores)"
+            f"- target 1: {trials:,} trials after compilation in {t:.0f} s"
+            + ("" if trials == 1000 else f", {t_1000:.0f} s for 1,000 extrapolated linearly (not measured)")
+            + f" (under 300 s: {'met' if t_1000 < 300 else 'missed'}; on {len(os.sched_getaffinity(0))} "
+            f"cores, {batch['lanes']} lane(s); MuJoCo C {batch['plant_share']:.0%} of it)"
         )
-        verdict = "met" if ratio >= 10 else "missed"
-        print(f"- target 2: batched {ratio:.1f}x faster per trial than one at a time (>= 10x: {verdict})")
-        if args.quick or args.filter_steps:
+        if alone:
+            ratio = alone["per_trial_s"] / batch["per_trial_s"]
+            verdict = "met" if ratio >= 10 else "missed"
+            print(f"- target 2: batched {ratio:.1f}x faster per trial than one at a time (>= 10x: {verdict})")
+        if args.quick or args.filter_steps or args.trials != 1000:
             print("- (reduced sizes: the targets are for 1,000 trials of 120 s)")
         save(pick, notes, [load0, load_steps, load_pick, load1])
+    if "wam" in args.only:
+        print("\nWAM episodes with physics", flush=True)
+        load_wam = os.getloadavg()
+        wam, wam_notes, wam_size = wam_rows(args)
+        load2 = os.getloadavg()
+        print(f"\n### WAM ErrP episodes with physics: {wam_size}\n")
+        print(
+            f"load average {load_wam[0]:.2f} / {load_wam[1]:.2f} / {load_wam[2]:.2f} before, "
+            f"{load2[0]:.2f} / {load2[1]:.2f} / {load2[2]:.2f} after\n"
+        )
+        head = ["run", "compilation", "after compilation", "per episode", "in MuJoCo C", "steps/s"]
+        head.append("worst end-of-move error")
+        body = [
+            [
+                r["run"],
+                f"{fmt_s(r['compile_s'])}: {r['compile_what']}",
+                fmt_s(r["after_compile_s"]) + (" (extrapolated)" if args.wam_moves else ""),
+                fmt_s(r["per_episode_s"]),
+                f"{r['plant_share']:.0%}",
+                fmt_rate(r["physics_steps_per_s"]),
+                f"{r['worst_end_error_mm']:.3f} mm",
+            ]
+            for r in wam
+        ]
+        tables["wam"] = (head, body)
+        print(markdown(head, body))
+        print()
+        for note in wam_notes:
+            print(f"- {note}")
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+            write_csv(args.out / "wam.csv", head, body)
+            (args.out / "wam.json").write_text(
+                json.dumps({"rows": wam, "notes": wam_notes}, indent=2, default=str)
+            )
     print(
         f"\n{time.perf_counter() - started:.0f} s in all" + (f"; written to {args.out}" if args.out else "")
     )

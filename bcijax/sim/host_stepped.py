@@ -23,6 +23,12 @@ periods make one filter period: the first also ends the previous one (the filter
 switch) and begins it (the filter on the period's sample), around the same
 :func:`~bcijax.sim.pick_place_trial.control` step that the in-graph trial scans. One function, compiled
 once per configuration and batch shape, serves every phase (an unbatched ``lax.cond``).
+
+Both runners take ``lanes``: the trials split into lanes of contiguous rows, each lane's control step
+dispatched (asynchronously) before the other lane's plant step, so that XLA and MuJoCo C overlap
+(:mod:`bcijax.sim.pipelined`; the plant's ``part(rows)`` views). Each lane runs the unsplit loop above
+on its rows, so the results are the same bit for bit (``tests/test_host_pipeline.py``). The default is
+one lane: on the 2-core machine measured, two were no faster (``docs/physics.md``).
 """
 
 from __future__ import annotations
@@ -35,10 +41,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from tqdm.auto import tqdm
 
 from bcijax.errors import InvalidParameter
 from bcijax.sim import pick_place_trial as ppt
+from bcijax.sim import pipelined
 
 
 class PickPlaceProgram(NamedTuple):
@@ -144,6 +150,71 @@ def check_latency(latency_periods: object) -> int:
     return int(latency_periods)
 
 
+class _PickPlaceLane:
+    """The trials ``rows`` of a host-stepped pick-and-place run on ``plant`` (a view of those rows),
+    one :mod:`~bcijax.sim.pipelined` lane: ``dispatch(t)`` issues control period ``t`` (the period's
+    sample first when it begins a filter period, its log row after its last step), ``complete(t)``
+    applies the command in effect to the plant and reads it back (the latency queue, the joint log)."""
+
+    def __init__(self, config: ppt.TrialConfig, run: _PickPlaceRun, rows: slice, plant, ctrl, tick_keys):
+        self.run, self.rows, self.plant = run, rows, plant
+        whole = rows == slice(0, run.n)
+        self.params = run.params if whole else jax.tree.map(lambda a: a[rows], run.params)
+        self.ctrl, self.tick_keys = ctrl, tick_keys[rows]
+        m = len(range(*rows.indices(run.n)))
+        self.f_out = filter_output_like(config, self.params, ctrl, jnp.zeros((m, ppt.N_CLASSES), run.dtype))
+        self.log_rows, self.row = [], None
+        # the commands in effect: the last `latency` steps' (qdot, grip), oldest first; at rest before them
+        self.pending = [(np.zeros((m, run.nv), run.dtype), np.zeros(m, bool))] * run.latency
+        self.observe()
+
+    def observe(self):
+        pose = self.plant.object_pose()
+        self.q = self.plant.position().astype(self.run.dtype)
+        self.obj = None if pose is None else pose[0].astype(self.run.dtype)
+
+    def dispatch(self, t: int) -> None:
+        run, program = self.run, self.run.program
+        i, phase = divmod(t, run.per_tick)
+        if phase == 0:
+            self.ctrl, self.sample = program.sample(self.params, self.ctrl, self.q, self.tick_keys[:, i])
+        sample = self.sample
+        self.ctrl, self.qdot, self.grip, self.f_out = program.step(
+            self.params, self.ctrl, self.q, self.obj, sample.probs, sample.wanted, phase == 0, self.f_out
+        )
+        if run.log and phase == run.per_tick - 1:
+            self.row = program.log_row(self.ctrl, sample, self.f_out)
+
+    def complete(self, t: int) -> None:
+        run = self.run
+        self.pending.append((np.asarray(self.qdot), np.asarray(self.grip)))
+        qdot, grip = self.pending.pop(0)
+        if run.log_q is not None:
+            run.log_q[self.rows, t], run.log_qdot[self.rows, t] = self.q, qdot
+        self.plant.grip(grip)
+        self.plant.step(qdot.astype(np.float64), run.dt)
+        self.observe()
+        if self.row is not None:
+            self.log_rows.append(jax.tree.map(np.asarray, self.row))
+            self.row = None
+
+
+class _PickPlaceRun(NamedTuple):
+    """What every lane of one :func:`run_pick_place` shares."""
+
+    program: PickPlaceProgram
+    params: ppt.TrialParams  # (n, ...) each leaf
+    n: int
+    nv: int
+    dtype: np.dtype
+    dt: float  # s, the control period
+    per_tick: int  # control periods per filter period
+    latency: int
+    log: bool  # the 16 Hz TrialLog rows
+    log_q: np.ndarray | None  # (n, T_c, nv) the joint log, filled by the lanes
+    log_qdot: np.ndarray | None
+
+
 def run_pick_place(
     config: ppt.TrialConfig,
     params: ppt.TrialParams,
@@ -153,6 +224,7 @@ def run_pick_place(
     progress: str | None = None,
     joints: bool = False,
     latency_periods: int = 0,
+    lanes: int = pipelined.DEFAULT_LANES,
 ):
     """Pick-and-place trials, one per PRNG key (``keys`` (n, 2)), host-stepped on ``plant`` (a
     :class:`~bcijax.sim.host_physics.BatchPhysics` or :class:`~bcijax.sim.host_physics.KinematicPhysics`
@@ -167,11 +239,17 @@ def run_pick_place(
     ``latency_periods``: the control periods between a step's input and its command taking effect
     (:func:`check_latency`): the robot loop's 1, where the step runs off the driver's critical path
     (``hardware/app_worker.py``); 0 (default) applies each command in the period it was computed.
+
+    ``lanes``: the trials split into that many lanes of contiguous rows whose control steps overlap the
+    other lanes' plant steps (:mod:`bcijax.sim.pipelined`; the control step compiles for the lanes'
+    batch size); 1 runs the batch as one. The results do not depend on it. A plant without ``part``
+    (a driver) and ``n = 1`` run one lane.
     """
     latency = check_latency(latency_periods)
     n = int(np.shape(keys)[0])
     if getattr(plant, "n", n) != n:
         raise InvalidParameter("plant", plant.n, f"must have one simulation per key ({n})")
+    rows = pipelined.lane_rows(n, lanes)
     if not per_trial:
         params = jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), params)
     ppt.check_trial_params(config, params)
@@ -182,46 +260,33 @@ def run_pick_place(
     tick_keys = np.asarray(tick_keys)
     dtype = np.dtype(ctrl.minima.dtype)
     plant.reset(np.asarray(params.q0_rad, np.float64))
-
-    def observe():
-        pose = plant.object_pose()
-        return plant.position().astype(dtype), None if pose is None else pose[0].astype(dtype)
-
-    q, obj = observe()
+    parts = pipelined.plant_parts(plant, rows)
+    if parts is None:
+        rows, parts = [slice(0, n)], [plant]
+    nv = plant.position().shape[1]
     n_c = config.n_filter_steps * config.control_per_filter
-    log_q = np.empty((n, n_c, q.shape[1]), dtype) if joints else None
+    log_q = np.empty((n, n_c, nv), dtype) if joints else None
     log_qdot = np.empty_like(log_q) if joints else None
-    t, rows = 0, []
-    f_out = filter_output_like(config, params, ctrl, jnp.zeros((n, ppt.N_CLASSES), dtype))
-    ticks = range(config.n_filter_steps)
-    if progress:
-        ticks = tqdm(ticks, desc=progress, unit="tick", leave=False)
-    # the commands in effect: the last `latency` steps' (qdot, grip), oldest first; at rest before them
-    pending = [(np.zeros(q.shape, dtype), np.zeros(n, bool))] * latency
-    for i in ticks:
-        ctrl, sample = program.sample(params, ctrl, q, tick_keys[:, i])
-        for phase in range(config.control_per_filter):
-            ctrl, qdot, grip, f_out = program.step(
-                params, ctrl, q, obj, sample.probs, sample.wanted, phase == 0, f_out
-            )
-            pending.append((np.asarray(qdot), np.asarray(grip)))
-            qdot, grip = pending.pop(0)
-            if joints:
-                log_q[:, t], log_qdot[:, t] = q, qdot
-            t += 1
-            plant.grip(grip)
-            plant.step(qdot.astype(np.float64), dt)
-            q, obj = observe()
-        if config.log:
-            rows.append(jax.tree.map(np.asarray, program.log_row(ctrl, sample, f_out)))
+    run = _PickPlaceRun(
+        program, params, n, nv, dtype, dt, config.control_per_filter, latency, config.log, log_q, log_qdot
+    )
+    whole = len(rows) == 1
+    lanes_ = []
+    for r, part in zip(rows, parts, strict=True):
+        c = ctrl if whole else jax.tree.map(lambda a, r=r: a[r], ctrl)
+        lanes_.append(_PickPlaceLane(config, run, r, part, c, tick_keys))
+    pipelined.run(lanes_, n_c, config.control_per_filter, progress)
     pose = plant.object_pose()
     events = jax.tree.map(jnp.asarray, plant.events())
+    ctrls = [lane.ctrl for lane in lanes_]
+    ctrl = ctrls[0] if whole else jax.tree.map(lambda *a: jnp.concatenate(a), *ctrls)
     result = program.finish(
         params, ctrl, events, None if pose is None else tuple(jnp.asarray(a, dtype) for a in pose)
     )
     result = jax.tree.map(np.asarray, result)
     if config.log:  # (n, T, ...) like the in-graph trial's log, per trial
-        return result, jax.tree.map(lambda *r: np.stack(r, axis=1), *rows)
+        per_lane = [jax.tree.map(lambda *r: np.stack(r, axis=1), *x.log_rows) for x in lanes_]
+        return result, jax.tree.map(lambda *a: np.concatenate(a), *per_lane)
     return (result, ppt.JointLog(log_q, log_qdot)) if joints else result
 
 
@@ -259,64 +324,5 @@ def judged_pick_place(
     return jax.tree.map(cat, *results), arm_check.Margins(*(cat(*f) for f in zip(*margins, strict=True)))
 
 
-@functools.lru_cache(maxsize=8)
-def reach_program(model, steps: int):
-    """The jitted WAM reaching step (:func:`bcijax.sim.wam_reach.reach_step`), vmapped over episodes."""
-    from bcijax.sim import wam_reach
-
-    def step(params, q, p_from, p_to, k, t0):
-        return wam_reach.reach_step(model, params, q.astype(params.dt_s.dtype), p_from, p_to, k, t0)
-
-    return jax.jit(jax.vmap(step, in_axes=(None, 0, 0, 0, None, None)))
-
-
-def run_reach(
-    model,
-    params,
-    q0_rad,
-    p_from_m,
-    p_to_m,
-    steps: int,
-    plant,
-    progress: str | None = None,
-    latency_periods: int = 0,
-):
-    """WAM moves host-stepped on ``plant`` (a :class:`~bcijax.sim.host_physics.BatchPhysics` of the
-    ``wam`` scene with ``n`` simulations): ``n`` episodes of ``M`` profiled moves ``p_from -> p_to``
-    ((n, M, 3) m each, e.g. :func:`bcijax.sim.wam_reach.episode_moves`), ``steps`` control steps each,
-    from joint angles ``q0_rad`` (n, 7), with the reaching parameters ``params`` shared. The same
-    control step as :func:`bcijax.sim.wam_reach.arm_episode` in the graph. Returns the final joint
-    angles (n, 7) and the :class:`~bcijax.sim.wam_reach.ReachLog` shaped (n, M, steps, ...) (NumPy).
-    ``latency_periods``: as in :func:`run_pick_place` (the robot loop's 1), across the moves.
-    """
-    latency = check_latency(latency_periods)
-    p_from_m, p_to_m = np.asarray(p_from_m), np.asarray(p_to_m)
-    n, moves = p_from_m.shape[:2]
-    if p_to_m.shape != p_from_m.shape or p_from_m.shape[2:] != (3,):
-        raise InvalidParameter("p_from_m", p_from_m.shape, "p_from_m and p_to_m must both be (n, M, 3) m")
-    if getattr(plant, "n", n) != n:
-        raise InvalidParameter("plant", plant.n, f"must have one simulation per episode ({n})")
-    dt = float(params.dt_s)
-    plant_dt = getattr(getattr(plant, "config", None), "control_dt_s", dt)
-    if abs(plant_dt - dt) > 1e-6 * dt:
-        raise InvalidParameter("dt_s", dt, f"must be the plant's control period ({plant_dt} s)")
-    step = reach_program(model, steps)
-    dtype = np.dtype(params.dt_s.dtype)
-    plant.reset(np.broadcast_to(np.asarray(q0_rad, np.float64), (n, 7)))
-    pending = [np.zeros((n, 7))] * latency  # the commands in effect, oldest first (at rest before them)
-    columns, treedef = None, None  # the log's leaves, (n, M * steps, ...) each, filled step by step
-    for m in tqdm(range(moves), desc=progress, leave=False, disable=not progress):
-        a, b = jnp.asarray(p_from_m[:, m], dtype), jnp.asarray(p_to_m[:, m], dtype)
-        t0 = jnp.asarray(m * steps * dt, dtype)
-        for k in range(steps):
-            qdot, log = step(params, plant.position().astype(dtype), a, b, jnp.asarray(k, dtype), t0)
-            pending.append(np.asarray(qdot, np.float64))
-            plant.step(pending.pop(0), dt)
-            leaves, treedef = jax.tree.flatten(log)
-            leaves = [np.asarray(x) for x in leaves]
-            if columns is None:
-                columns = [np.empty((n, moves * steps, *x.shape[1:]), x.dtype) for x in leaves]
-            for column, x in zip(columns, leaves, strict=True):
-                column[:, m * steps + k] = x
-    logs = [column.reshape(n, moves, steps, *column.shape[2:]) for column in columns]
-    return plant.position(), jax.tree.unflatten(treedef, logs)
+# the WAM reach's host-stepped runner, importable from here as before the split
+from bcijax.sim.host_reach import reach_program, run_reach  # noqa: E402, F401
