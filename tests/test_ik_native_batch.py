@@ -80,7 +80,7 @@ def test_per_arm_spheres_shared_angles_and_nested_vmap_equal_the_plain_fast_path
     q, p, R = _problem(seed=12)
     n = 16
     q, p, R = q[:n], p[:n], R[:n]
-    centers = jnp.asarray(np.random.default_rng(5).uniform(-0.3, 0.3, (n, 1, 3)) + [0.3, 0.0, 0.25])
+    centers = jnp.asarray(np.random.default_rng(5).uniform(-0.3, 0.3, (n, 1, 3)) + np.array([0.3, 0.0, 0.25]))
     radii = jnp.full((n, 1), 0.06)
 
     def spheres(step):

@@ -74,8 +74,8 @@ __all__ = [
     "add_obstacles",
     "build_pairs",
     "clearance",
-    "distance_jacobian",
     "clearance_with_far_ends",
+    "distance_jacobian",
     "far_end_pairs",
     "segment_ends",
 ]
@@ -181,7 +181,7 @@ def _clearance(kin: Kinematics, pairs: ClearancePairs, q: jax.Array, frames, far
         out_p.append(A[idx] + t[:, None] * (B[idx] - A[idx]))
         sel = np.flatnonzero(np.isin(idx, far))
         if sel.size:  # this kind's far ends
-            pick = (lambda x: x) if sel.size == idx.size else (lambda x, sel=sel: x[sel])  # noqa: E731
+            pick = (lambda x: x) if sel.size == idx.size else (lambda x, sel=sel: x[sel])
             sz_e = tuple(map(pick, sz))
             s_a, n_a = point_distance(kind, tuple(map(pick, a_l)), sz_e)
             s_b, n_b = point_distance(kind, tuple(pick(x + y) for x, y in zip(a_l, ab_l, strict=True)), sz_e)

@@ -15,8 +15,9 @@ A batched *scalar* parameter (a gain per arm) becomes a (B,) array, which the ba
 A batched *vector* parameter that the step reads (per-arm spheres ``sphere_centers_m``/``sphere_radii_m``,
 or box corners with ``workspace_box``) has no batch-last form (the fast path shares obstacles over its
 batch), so then the rule vmaps the fast path over one arm, as plain ``jax.vmap`` would; one that the
-step does not read (no spheres, no workspace box) is taken from the first arm. The outputs are those of the fast path on each
-arm: to rounding the same as the vmapped path, see ``tests/test_ik_native_batch.py``.
+step does not read (no spheres, no workspace box) is taken from the first arm. The outputs are those
+of the fast path on each arm: to rounding the same as the vmapped path, see
+``tests/test_ik_native_batch.py``.
 
 The rule does not support reverse-mode differentiation (``custom_vmap`` does not); nothing in bcijax
 differentiates through the IK.
