@@ -22,7 +22,9 @@ pre-flight check first (``bcijax robot check``; ``--skip-preflight``). Every cyc
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -339,7 +341,12 @@ def run(args) -> dict[str, object]:
     build = _jaco2 if args.app == "jaco2-pick-place" else _wam
     note = f"bcijax robot: {args.app}: compiling the app's steps (Ctrl-C stops cleanly)"
     print(note, file=sys.stderr, flush=True)
-    driver, app, arm, sim = build(args, clock)
+    with _sigint_noted() as interrupted:
+        driver, app, arm, sim = build(args, clock)
+    if interrupted:  # a SIGINT whose KeyboardInterrupt a callback from C swallowed (seen under load)
+        if sim is not None and hasattr(sim, "stop"):
+            sim.stop()
+        raise KeyboardInterrupt
     try:
         start = None
         if not args.skip_preflight:
@@ -384,6 +391,26 @@ def run(args) -> dict[str, object]:
     }
     print(json.dumps(summary, default=str))
     return summary
+
+
+@contextlib.contextmanager
+def _sigint_noted():
+    """A list that records every SIGINT while the block runs (each still raises KeyboardInterrupt).
+
+    Compiling calls back into Python from C (JAX's monitoring events, garbage collection); a
+    KeyboardInterrupt raised inside such a callback is printed and dropped, and the start-up would
+    go on as if Ctrl-C had not been pressed. The caller checks the list after the block."""
+    noted: list[int] = []
+
+    def handler(signum, frame):
+        noted.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield noted
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def main(argv: list[str] | None = None) -> int:
