@@ -82,8 +82,10 @@ def test_a_too_short_wake_wait_fails_as_the_bus_does(turn_off_s, wake_s, match, 
 
 
 def test_wake_with_libbarrett_timings():
-    """libbarrett's own waits (10 ms, 1 s) against pucks that need 9 ms and 0.95 s (about 1.1 s)."""
-    r = Rig(asleep=tuple(range(1, 8)), turn_off_s=0.009, wake_s=0.95, online_s=0.05, monitor_vers=9)
+    """libbarrett's own waits (10 ms, 1 s) against pucks that need 5 ms and 0.9 s (about 1.1 s). The
+    emulated pucks' timers run on an emulator thread, which a loaded 2-core machine can delay by a
+    millisecond or more: with a 9 ms puck this bused off once in a full suite run (2026-12-25)."""
+    r = Rig(asleep=tuple(range(1, 8)), turn_off_s=0.005, wake_s=0.9, online_s=0.05, monitor_vers=9)
     try:
         r.wam.turn_off_wait_s, r.wam.wake_wait_s = puck.TURN_OFF_TIME_S, puck.WAKE_UP_TIME_S
         r.wam.open()
