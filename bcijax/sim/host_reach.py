@@ -98,9 +98,7 @@ def run_reach(
     ``latency_periods``: as in :func:`run_pick_place` (the robot loop's 1), across the moves; ``lanes``:
     as there (the episodes in pipelined lanes; the results do not depend on it).
     """
-    from bcijax.sim.host_stepped import check_latency
-
-    latency = check_latency(latency_periods)
+    latency = pipelined.check_latency(latency_periods)
     p_from_m, p_to_m = np.asarray(p_from_m), np.asarray(p_to_m)
     n, moves = p_from_m.shape[:2]
     if p_to_m.shape != p_from_m.shape or p_from_m.shape[2:] != (3,):

@@ -45,6 +45,7 @@ import numpy as np
 from bcijax.errors import InvalidParameter
 from bcijax.sim import pick_place_trial as ppt
 from bcijax.sim import pipelined
+from bcijax.sim.pipelined import check_latency
 
 
 class PickPlaceProgram(NamedTuple):
@@ -139,15 +140,6 @@ def check_period(config: ppt.TrialConfig, params: ppt.TrialParams, plant) -> flo
             f"the control period must be the plant's ({plant_dt} s)",
         )
     return dt
-
-
-def check_latency(latency_periods: object) -> int:
-    """``latency_periods`` as an int >= 0, else :class:`InvalidParameter`."""
-    if isinstance(latency_periods, bool) or not isinstance(latency_periods, (int, np.integer)):
-        raise InvalidParameter("latency_periods", latency_periods, "must be an integer >= 0 (periods)")
-    if latency_periods < 0:
-        raise InvalidParameter("latency_periods", latency_periods, "must be an integer >= 0 (periods)")
-    return int(latency_periods)
 
 
 class _PickPlaceLane:

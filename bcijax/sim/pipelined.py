@@ -25,6 +25,7 @@ from __future__ import annotations
 import itertools
 from typing import Protocol
 
+import numpy as np
 from tqdm.auto import tqdm
 
 from bcijax.errors import InvalidParameter
@@ -87,3 +88,12 @@ def run(lanes: list[Lane], periods: int, per_tick: int = 1, progress: str | None
         if (t + 1) % per_tick == 0:
             bar.update()
     bar.close()
+
+
+def check_latency(latency_periods: object) -> int:
+    """``latency_periods`` as an int >= 0, else :class:`InvalidParameter`."""
+    if isinstance(latency_periods, bool) or not isinstance(latency_periods, (int, np.integer)):
+        raise InvalidParameter("latency_periods", latency_periods, "must be an integer >= 0 (periods)")
+    if latency_periods < 0:
+        raise InvalidParameter("latency_periods", latency_periods, "must be an integer >= 0 (periods)")
+    return int(latency_periods)
